@@ -6,7 +6,9 @@ Our batch holds obs, next_obs and n_next_obs (stacks of 4) plus n-step targets; 
 PrioritizedReplayBuffer (next_of="obs", stack_compress="obs") returns obs and next_obs only,
 it has no way to return a third stack from the same storage, so the comparison favours cpprb.
 Both are dominated by copying frames: ours copies 9 per sample (s_t and s_{t+1} share 3),
-cpprb 8 (two separate stacks of 4); the "floor" row times only those copies.
+cpprb 8 (two separate stacks of 4); the "floor" rows time only those copies. One core's
+memory bandwidth bounds that copy, so ours is timed with each `--gather-threads` count
+(threads that split the copy); cpprb copies on one thread.
 Memory per transition is every array's bytes divided by the capacity (ours), and the growth
 of the process's resident memory while filling, divided by the capacity (both).
 
@@ -117,17 +119,21 @@ def bench_ours(args, pool: np.ndarray) -> dict:
         batch = replay.sample(args.batch, beta=0.6)
         replay.update_priorities(batch.indices, td)
 
-    times = time_rounds(step, args.iters, args.warmup)
-    # Floors: only copying frames from the same storage at random places. Our batch copies
-    # 2 * STACK + 1 per sample (s_t and s_{t+1} share STACK - 1 frames, plus the n-step stack);
-    # cpprb copies obs and next_obs as two separate stacks, 2 * STACK frames.
-    frames = replay._frames2d
+    times, floors = {}, {}
+    for k in args.gather_threads:
+        replay.gather_threads = k
+        times[k] = time_rounds(step, args.iters, args.warmup)
+    # Floors: only copying frames from the same storage at fresh random places. Our batch
+    # copies 2 * STACK + 1 per sample (s_t and s_{t+1} share STACK - 1 frames, plus the n-step
+    # stack); cpprb copies obs and next_obs as two separate stacks, 2 * STACK frames. cpprb's
+    # copy is timed on one thread (numpy's take, as cpprb copies); ours with each thread count.
     floors = {}
-    for per in (2 * STACK + 1, 2 * STACK):
+    for per, threads in [(2 * STACK, 1)] + [(2 * STACK + 1, k) for k in args.gather_threads]:
+        replay.gather_threads = threads
         starts = rng.integers(0, args.capacity - per, (args.iters + args.warmup, args.batch))
         rows = iter(starts[:, :, None] + np.arange(per))
-        copy = lambda: frames.take(next(rows).ravel(), axis=0)  # noqa: B023, E731
-        floors[per] = time_rounds(copy, args.iters, args.warmup)
+        copy = lambda: replay._copy_frames(next(rows).ravel())  # noqa: B023, E731
+        floors[per, threads] = time_rounds(copy, args.iters, args.warmup)
     return {
         "times": times,
         "floors": floors,
@@ -205,20 +211,25 @@ def report(args, ours: dict, theirs: dict | None) -> list[str]:
             ratio = f"{a / b:.2f}" if b > 0 else "-"
             rows.append(f"| {name} | {a:{fmt}} | {b:{fmt}} | {ratio} |")
 
-    ot = ours["times"] * us
     tt = None if theirs is None else theirs["times"] * us
-    for name, stat in (
-        ("median", np.median),
-        ("mean", np.mean),
-        ("90th percentile", lambda a: np.percentile(a, 90)),
-    ):
-        row(f"sample + update, {name} (us)", stat(ot), None if tt is None else stat(tt), ".0f")
-    f_ours, f_theirs = ours["floors"][2 * STACK + 1] * us, ours["floors"][2 * STACK] * us
-    rows.append(
-        f"| floor: only copy the frames each batch copies ({2 * STACK + 1} / {2 * STACK} per "
-        f"sample), median (us) | {np.median(f_ours):.0f} | {np.median(f_theirs):.0f} | "
-        f"{np.median(f_ours) / np.median(f_theirs):.2f} |"
-    )
+    for k, times in ours["times"].items():
+        ot = times * us
+        threads = f"{k} gather thread" + ("s" if k > 1 else "")
+        for name, stat in (
+            ("median", np.median),
+            ("mean", np.mean),
+            ("90th percentile", lambda a: np.percentile(a, 90)),
+        ):
+            b = None if tt is None else stat(tt)
+            row(f"sample + update, {threads}, {name} (us)", stat(ot), b, ".0f")
+    f_theirs = np.median(ours["floors"][2 * STACK, 1]) * us
+    for k in ours["times"]:
+        f_ours = np.median(ours["floors"][2 * STACK + 1, k]) * us
+        rows.append(
+            f"| floor: only the frame copy ({2 * STACK + 1} / {2 * STACK} frames per sample; "
+            f"ours on {k} thread(s), cpprb's on 1), median (us) | {f_ours:.0f} | "
+            f"{f_theirs:.0f} | {f_ours / f_theirs:.2f} |"
+        )
     row("fill (s)", ours["fill_s"], None if theirs is None else theirs["fill_s"], ".1f")
     row("resident memory growth / capacity (B)", ours["rss"] / cap,
         None if theirs is None else theirs["rss"] / cap, ".0f")  # fmt: skip
@@ -238,6 +249,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=int, default=200)
     p.add_argument("--episode-length", type=int, default=2000, help="mean synthetic length")
     p.add_argument("--backend", default="auto", choices=["auto", "numba", "numpy"])
+    p.add_argument(
+        "--gather-threads",
+        default="1,2",
+        type=lambda v: [int(x) for x in v.split(",")],
+        help="comma-separated thread counts for our frame copy (numba backend)",
+    )
     p.add_argument("--no-cpprb", action="store_true", help="skip the baseline")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
@@ -274,9 +291,14 @@ def main(argv: list[str] | None = None) -> int:
         f"memory bar (<= 7200 B per transition): {per:.0f} B -> {'PASS' if per <= 7200 else 'FAIL'}"
     )
     if theirs is not None:
-        ratio = np.median(ours["times"]) / np.median(theirs["times"])
-        verdict = "PASS" if ratio <= 0.5 else "FAIL"
-        print(f"speed bar (<= 0.5 x cpprb, medians): {ratio:.2f} -> {verdict}")
+        for k, times in ours["times"].items():
+            ratio = np.median(times) / np.median(theirs["times"])
+            verdict = "PASS" if ratio <= 0.5 else "FAIL"
+            floor = np.median(ours["floors"][2 * STACK + 1, k]) / np.median(theirs["times"])
+            print(
+                f"speed bar (<= 0.5 x cpprb, medians), {k} gather thread(s): {ratio:.2f} -> "
+                f"{verdict}; the frame copy alone is {floor:.2f} x cpprb's sample + update"
+            )
     return 0
 
 

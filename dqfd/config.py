@@ -46,6 +46,7 @@ class Config:
     eps_agent: float = 0.001
     batch_size: int = 32
     frame_stack: int = 4  # Atari only; vector observations are not stacked
+    replay_threads: int = 1  # threads copying a batch's frames; 2 halve it on an idle machine
     # --- optimisation ----------------------------------------------------------------------
     lr: float = 6.25e-5
     adam_eps: float = 1.5e-4  # the value paired with lr 6.25e-5 in Rainbow-style reproductions
@@ -71,7 +72,14 @@ class Config:
             problems.append(f"supervised must be one of {', '.join(SUPERVISED_KINDS)}")
         if self.td_loss not in TD_KINDS:
             problems.append(f"td_loss must be one of {', '.join(TD_KINDS)}")
-        for name in ("n_step", "batch_size", "frame_stack", "target_update", "log_every"):
+        for name in (
+            "n_step",
+            "batch_size",
+            "frame_stack",
+            "target_update",
+            "log_every",
+            "replay_threads",
+        ):
             if getattr(self, name) < 1:
                 problems.append(f"{name} must be >= 1")
         for name in ("pretrain_updates", "steps", "learning_starts", "checkpoint_every"):

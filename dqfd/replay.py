@@ -21,12 +21,15 @@ transition could get (the smallest P over the buffer), as in Schaul et al.
 
 Memory: one frame plus a 16-byte record per stored frame, plus the sum/min tree (about 17
 bytes per slot): 7089 B per Atari transition at 1M capacity. The compiled (numba) loops do
-the tree walks and index arithmetic; numpy's `take` copies the 2*stack+1 frames per sample.
-The first use compiles them (a few seconds, cached on disk afterwards).
+the tree walks and index arithmetic. Copying the 2*stack+1 frames per sample is most of a
+sample's time and is bound by one core's memory bandwidth: numpy's `take` does it on one
+thread, or, with `gather_threads=k > 1`, a compiled loop splits the batch over k threads.
+The first use compiles the loops (a few seconds, cached on disk afterwards).
 """
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -35,7 +38,15 @@ import numpy as np
 
 from datasets.env import log_reward
 from datasets.format import Episode
-from dqfd.sumtree import SumTree, find_jit, jit, resolve_backend, set_one_jit
+from dqfd.sumtree import (
+    HAVE_NUMBA,
+    SumTree,
+    find_jit,
+    jit,
+    numba,
+    resolve_backend,
+    set_one_jit,
+)
 
 # Record flag bits.
 TERM = 1  # the step from this record terminated the episode
@@ -130,6 +141,39 @@ def _update_loop(idx, td, rec, eps_d, eps_a, alpha, sums, mins, offs, k):  # pra
 _update_jit = jit(_update_loop)
 
 
+def _copy_rows_loop(src, idx, out, parts):  # pragma: no cover - compiled
+    """out[i] = src[idx[i]] for rows of bytes, in `parts` contiguous chunks run in parallel.
+
+    The chunk count picks the threads: numba.set_num_threads would also change torch's
+    thread count, since both use the same OpenMP runtime.
+    """
+    n, w = idx.shape[0], src.shape[1]
+    for p in numba.prange(parts):
+        for i in range(p * n // parts, (p + 1) * n // parts):
+            a, o = src[idx[i]], out[i]
+            for q in range(w):
+                o[q] = a[q]
+
+
+def _start_numba_threads() -> None:
+    """Start numba's thread pool, keeping torch's thread count.
+
+    Starting the pool sets OpenMP's thread count to numba's, and torch reads that same count.
+    """
+    from numba.np.ufunc import parallel
+
+    torch = sys.modules.get("torch")
+    before = torch.get_num_threads() if torch is not None else None
+    parallel._launch_threads()
+    if before is not None:
+        torch.set_num_threads(before)
+
+
+_copy_rows_par = (
+    numba.njit(cache=True, nogil=True, parallel=True)(_copy_rows_loop) if HAVE_NUMBA else None
+)
+
+
 @dataclass
 class Batch:
     """A sampled minibatch, numpy arrays in sampled order (never shuffled).
@@ -167,8 +211,14 @@ class PrioritizedReplay:
         demo_permanent: bool = True,
         seed: int = 0,
         backend: str = "auto",
+        gather_threads: int = 1,
     ):
-        """`backend`: "auto" (numba when installed), "numba" or "numpy"."""
+        """`backend`: "auto" (numba when installed), "numba" or "numpy".
+
+        `gather_threads`: threads that copy a batch's frames (numba only; more than the
+        machine's cores are capped). Two halve the copy on an idle 2-core machine, but a
+        thread that has to wait for a busy core makes a sample slower, not faster.
+        """
         obs_shape = tuple(int(s) for s in obs_shape)
         if not 1 <= n_step <= 255:
             raise ValueError(f"n_step must be in 1..255, got {n_step}")
@@ -197,6 +247,7 @@ class PrioritizedReplay:
         self.demo_permanent = bool(demo_permanent)
         self.seed = int(seed)
         self.backend = resolve_backend(backend)
+        self.gather_threads = gather_threads
         self._rng = np.random.default_rng(seed)
         self._stacked = len(obs_shape) >= 2
         self._gpow = self.gamma ** np.arange(self.n_step + 1, dtype=np.float64)
@@ -211,6 +262,20 @@ class PrioritizedReplay:
         self._len = 0  # steps of the running episode
         self._frames: np.ndarray | None = None
         self.tree: SumTree | None = None
+
+    @property
+    def gather_threads(self) -> int:
+        """Threads that copy a batch's frames (1 with the numpy backend)."""
+        return self._gather_threads
+
+    @gather_threads.setter
+    def gather_threads(self, k: int) -> None:
+        if int(k) < 1:
+            raise ValueError(f"gather_threads must be at least 1, got {k}")
+        cap = numba.config.NUMBA_NUM_THREADS if self.backend == "numba" else 1
+        self._gather_threads = min(int(k), cap)
+        if self._gather_threads > 1:
+            _start_numba_threads()
 
     # ----------------------------------------------------------------- storage
     def _config(self) -> dict[str, Any]:
@@ -233,6 +298,7 @@ class PrioritizedReplay:
         self._D = demo_records
         self._frames = np.zeros((n, *self.obs_shape), self.obs_dtype)
         self._frames2d = self._frames.reshape(n, -1)
+        self._bytes2d = self._frames2d.view(np.uint8)  # rows of bytes, for the threaded copy
         self._rec = np.zeros(n, RECORD)
         self._act = self._rec["act"]  # field views
         self._rew = self._rec["rew"]
@@ -649,7 +715,7 @@ class PrioritizedReplay:
             _index_jit(g, self._D, self.capacity, s, self._rec, self._gpow, self.gamma, *outs)
         else:
             self._index_numpy(g, *outs)
-        block = self._frames2d.take(idx.ravel(), axis=0).reshape(b, 2 * s + 1, *self.obs_shape)
+        block = self._copy_frames(idx.ravel()).reshape(b, 2 * s + 1, *self.obs_shape)
         if self._stacked:
             obs, next_obs, n_next = block[:, :s], block[:, 1 : s + 1], block[:, s + 1 :]
         else:
@@ -667,6 +733,15 @@ class PrioritizedReplay:
             weights=weights,
             indices=g,
         )
+
+    def _copy_frames(self, rows: np.ndarray) -> np.ndarray:
+        """The frames at record ids `rows`, copied: shape (len(rows), *obs_shape)."""
+        if self.gather_threads == 1:
+            return self._frames2d.take(rows, axis=0)
+        out = np.empty((rows.size, *self.obs_shape), self.obs_dtype)
+        flat = out.reshape(rows.size, -1).view(np.uint8)
+        _copy_rows_par(self._bytes2d, rows, flat, self.gather_threads)
+        return out
 
     def _index_numpy(self, g, idx, actions, rewards, n_returns, discounts, n_discounts, is_demo):
         """`_index_loop`, vectorized over the batch."""

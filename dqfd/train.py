@@ -99,6 +99,7 @@ class Trainer:
             eps_agent=cfg.eps_agent,
             demo_permanent=cfg.demo_permanent,
             seed=cfg.seed,
+            gather_threads=cfg.replay_threads,
         )
         if demo_episodes:
             self.replay.add_demos(demo_episodes, reward_fn=log_reward)

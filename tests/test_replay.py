@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from datasets.env import log_reward
 from datasets.format import Episode
@@ -474,7 +475,7 @@ def test_benchmark_script_runs_small(capsys: pytest.CaptureFixture[str]) -> None
     argv += ["--backend", BACKEND]
     assert bench.main(argv) == 0
     out = capsys.readouterr().out
-    assert "| sample + update, median (us) |" in out and "machine: " in out
+    assert "| sample + update, 1 gather thread, median (us) |" in out and "machine: " in out
     per = float(out.split("memory bar (<= 7200 B per transition): ")[1].split(" B")[0])
     replay = PrioritizedReplay(400, (84, 84), np.uint8, backend=BACKEND)
     replay.begin_episode(np.zeros((84, 84), np.uint8))
@@ -510,3 +511,26 @@ def test_all_zero_priorities_refuse_to_sample() -> None:
     replay.update_priorities(slots, np.zeros(slots.size))
     with pytest.raises(ValueError, match="every priority is zero"):
         replay.sample(4, beta=1.0)
+
+
+@pytest.mark.parametrize("dtype, shape, stack", [(np.float32, SHAPE, 3), (np.uint8, (84, 84), 4)])
+def test_threaded_frame_copy_gives_the_same_batch(dtype, shape, stack) -> None:
+    rng = np.random.default_rng(31)
+    replay = PrioritizedReplay(3000, shape, dtype, stack, 4, GAMMA, backend=BACKEND)
+    for _ in range(6):  # episodes of random frames, so a misplaced row cannot match by luck
+        replay.begin_episode(rng.integers(0, 256, shape).astype(dtype))
+        for t in range(n := int(rng.integers(3, 40))):
+            frame = rng.integers(0, 256, shape).astype(dtype)
+            replay.add(int(rng.integers(4)), 1.0, frame, t == n - 1, False)
+    state = replay._rng.bit_generator.state
+    one = replay.sample(500, beta=0.5)
+    replay.gather_threads = 2
+    assert replay.gather_threads == (2 if BACKEND == "numba" else 1)
+    replay._rng.bit_generator.state = state
+    torch_threads = torch.get_num_threads()
+    two = replay.sample(500, beta=0.5)
+    assert torch.get_num_threads() == torch_threads  # numba and torch share OpenMP
+    for name in ("obs", "next_obs", "n_next_obs", "indices", "weights", "n_returns"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name), err_msg=name)
+    with pytest.raises(ValueError, match="gather_threads must be at least 1"):
+        replay.gather_threads = 0
