@@ -372,13 +372,13 @@ def _config_options(fn: Callable[..., Any]) -> Callable[..., Any]:
     by default so that a preset's values stay unless a flag is given."""
     import dataclasses
 
-    from dqfd.config import FIELD_TYPES, Config
+    from dqfd.config import FIELD_TYPES, Config, field_help
 
-    defaults = Config()
+    defaults, helps = Config(), field_help()
     for f in reversed(dataclasses.fields(Config)):
         flag = "--" + f.name.replace("_", "-")
         kind = FIELD_TYPES[f.name]
-        help_text = f"[dqfd default: {getattr(defaults, f.name)!r}]"
+        help_text = f"{helps.get(f.name, '')}  [dqfd default: {getattr(defaults, f.name)!r}]"
         if kind is bool:
             decl = f"{flag}/--no-{f.name.replace('_', '-')}"
             fn = click.option(decl, f.name, default=None, help=help_text)(fn)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -24,41 +25,41 @@ class Config:
     pretrain_updates: int = 750_000  # k: updates on demo data only, before any interaction
     steps: int = 50_000_000  # environment steps of the interaction phase (200 x 250k)
     learning_starts: int = 0  # interaction steps before the first update (PDD DQN warm-up)
-    seed: int = 0
+    seed: int = 0  # seeds the network, exploration, replay sampling and episode resets
     # --- losses: J = lambda_dq*J_DQ + lambda_nstep*J_n + lambda_supervised*J_E + l2*J_L2 ----
-    n_step: int = 10
-    gamma: float = 0.99
-    lambda_dq: float = 1.0  # 1-step double-DQN TD loss
-    lambda_nstep: float = 1.0  # l1
-    lambda_supervised: float = 1.0  # l2
+    n_step: int = 10  # n of the n-step return
+    gamma: float = 0.99  # discount
+    lambda_dq: float = 1.0  # weight of J_DQ, the 1-step double-DQN TD loss
+    lambda_nstep: float = 1.0  # l1: weight of J_n, the n-step double-DQN TD loss
+    lambda_supervised: float = 1.0  # l2: weight of J_E, the supervised loss on demos
     lambda_l2: float = 1e-5  # l3: explicit l3 * sum(theta^2) over weights and biases
     supervised: str = "margin"  # "margin" (DQfD) or "cross_entropy" (ADET, imitation)
-    margin: float = 0.8
+    margin: float = 0.8  # l(a_E, a): the large-margin loss's margin for a != a_E
     td_loss: str = "huber"  # "huber" (delta 1) or "mse"
     # --- replay ----------------------------------------------------------------------------
     use_demos: bool = True  # load the demo file into the buffer
     demo_permanent: bool = True  # demo slots are never overwritten (False: RBS)
     demo_per_batch: int = 0  # >0: exactly this many demo samples in every minibatch (HER)
     replay_capacity: int = 1_000_000  # agent transitions; demos are extra
-    alpha: float = 0.4
-    beta0: float = 0.6  # annealed linearly to 1 over all updates of the run
+    alpha: float = 0.4  # priority exponent: P(i) = p_i^alpha / sum_k p_k^alpha
+    beta0: float = 0.6  # importance-weight exponent, annealed linearly to 1 over the run
     eps_demo: float = 1.0  # priority bonus of demo transitions
-    eps_agent: float = 0.001
-    batch_size: int = 32
-    frame_stack: int = 4  # Atari only; vector observations are not stacked
+    eps_agent: float = 0.001  # priority bonus of agent transitions
+    batch_size: int = 32  # transitions per update
+    frame_stack: int = 4  # frames per Atari state; vector observations are not stacked
     replay_threads: int = 1  # threads copying a batch's frames; 2 halve it on an idle machine
     # --- optimisation ----------------------------------------------------------------------
-    lr: float = 6.25e-5
-    adam_eps: float = 1.5e-4  # the value paired with lr 6.25e-5 in Rainbow-style reproductions
+    lr: float = 6.25e-5  # Adam learning rate
+    adam_eps: float = 1.5e-4  # Adam epsilon, paired with lr 6.25e-5 as in Rainbow
     grad_clip: float = 0.0  # max global grad norm; 0 disables (the paper does not clip)
     target_update: int = 10_000  # hard copy of the online net every this many updates
     # --- acting ----------------------------------------------------------------------------
-    explore_eps: float = 0.01
-    eval_eps: float = 0.001
+    explore_eps: float = 0.01  # epsilon-greedy while interacting
+    eval_eps: float = 0.001  # epsilon-greedy in dqfd eval
     # --- network ---------------------------------------------------------------------------
-    dueling: bool = True
+    dueling: bool = True  # dueling heads (value + advantage)
     mlp_hidden: int = 128  # width of the vector-observation MLP
-    mlp_layers: int = 2
+    mlp_layers: int = 2  # hidden layers of the vector-observation MLP
     channels_last: bool = True  # Atari network memory format (about 8% faster on CPU)
     bf16: bool = False  # bfloat16 autocast of the forward passes (CPUs with AMX, GPUs)
     # --- run -------------------------------------------------------------------------------
@@ -146,6 +147,23 @@ class Config:
         if not isinstance(data, dict):
             raise ValueError("config is not a JSON object")
         return cls.from_dict(data)
+
+
+def field_help() -> dict[str, str]:
+    """Each field's trailing comment in this module's source ({} when the source is missing)."""
+    import inspect
+    import io
+    import tokenize
+
+    try:
+        source = inspect.getsource(Config)
+    except (OSError, TypeError):  # pragma: no cover - frozen or source-less installs
+        return {}
+    out = {}
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type == tokenize.COMMENT and (m := re.match(r"\s+(\w+):", tok.line)):
+            out[m.group(1)] = tok.string.lstrip("#").strip()
+    return out
 
 
 # Python type of every field (the annotations are strings under `from __future__`).

@@ -88,3 +88,17 @@ def test_bad_json_and_names():
         Config.from_dict({"n_step": "10"})
     with pytest.raises(ValueError, match="unknown preset 'dqn'"):
         preset("dqn")
+
+
+def test_every_field_has_help_and_train_help_shows_it():
+    from click.testing import CliRunner
+
+    from cli import main
+    from dqfd.config import field_help
+
+    helps = field_help()
+    names = [f.name for f in dataclasses.fields(Config)]
+    assert sorted(helps) == sorted(names) and all(helps.values())
+    assert helps["lambda_nstep"].startswith("l1: weight of J_n")
+    out = CliRunner().invoke(main, ["train", "--help"], terminal_width=200).output
+    assert "--n-step INTEGER" in out and "n of the n-step return  [dqfd default: 10]" in out
