@@ -398,8 +398,10 @@ def _resume_conflicts(
     saved_demos = meta.get("demos")
     if demos is not None and (saved_demos is None or Path(demos).resolve() != Path(saved_demos)):
         out.append(f"--demos {demos} differs from the run's demo file {saved_demos}")
+    from dqfd.train import RESUME_CHANGES
+
     for name, value in overrides.items():
-        if meta["config"].get(name) != value:
+        if name not in RESUME_CHANGES and meta["config"].get(name) != value:
             flag = "--" + name.replace("_", "-")
             out.append(f"{flag} {value} differs from the run's {name}={meta['config'].get(name)}")
     return out
@@ -447,7 +449,7 @@ def train(
 
     Pre-trains for --pretrain-updates on the demos alone, then plays --steps environment
     steps with one prioritized update each. Ctrl-C writes a checkpoint; --resume RUN_DIR
-    continues it.
+    continues it, and --resume RUN_DIR --steps N trains a run on to N steps.
     """
     import torch
 
@@ -460,7 +462,7 @@ def train(
         from pathlib import Path
 
         from dqfd.runlog import RunDir
-        from dqfd.train import resume
+        from dqfd.train import RESUME_CHANGES, resume
 
         if out is not None and Path(out).resolve() != Path(resume_dir).resolve():
             raise click.ClickException(f"--out {out} and --resume {resume_dir} name different runs")
@@ -468,7 +470,8 @@ def train(
         conflicts = _resume_conflicts(meta, preset, demos, overrides)
         if conflicts:
             raise click.ClickException(f"--resume {resume_dir}: {conflicts[0]}")
-        result = resume(resume_dir, device=dev, progress=not quiet)
+        changes = {k: v for k, v in overrides.items() if k in RESUME_CHANGES}
+        result = resume(resume_dir, device=dev, progress=not quiet, changes=changes)
     else:
         from dqfd.config import preset as make_preset
         from dqfd.train import train as run_training

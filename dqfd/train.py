@@ -2,7 +2,8 @@
 environment step, with checkpoints that resume bit for bit on CPU.
 
 Beta of the importance weights rises linearly from `beta0` to 1 over all updates of the run
-(pre-training plus interaction). Rewards enter the buffer log-scaled; episode returns are
+(pre-training plus interaction); a resume that extends `steps` continues it linearly from its
+current value to 1 at the new end. Rewards enter the buffer log-scaled; episode returns are
 logged in game points. A Ctrl-C (SIGINT) finishes the current update, writes a checkpoint
 and returns; `resume(run_dir)` continues it. The environment of a checkpoint taken
 mid-episode is rebuilt by resetting with the episode's seed and replaying its actions (the
@@ -32,6 +33,15 @@ from dqfd.runlog import ProgressDisplay, RunDir
 CHECKPOINT_FORMAT = "dqfd-checkpoint"
 CHECKPOINT_VERSION = 1
 LOSS_PARTS = ("total", "dq", "nstep", "supervised", "l2")
+# Config fields a resume may change: they extend the schedule or change only speed and logging.
+RESUME_CHANGES = ("steps", "replay_threads", "log_every", "checkpoint_every")
+
+
+def beta_at(updates: int, total: int, start: tuple[int, float]) -> float:
+    """Beta rising linearly from `start` = (update u0, beta b0) to 1 at update `total`."""
+    u0, b0 = start
+    frac = min(1.0, max(0, updates - u0) / max(1, total - u0))
+    return b0 + (1.0 - b0) * frac
 
 
 @dataclass
@@ -116,6 +126,7 @@ class Trainer:
         self.window = self._empty_window()
         self.last_losses = ""
         self.stop_requested = False
+        self.beta_start = (0, cfg.beta0)  # moved by a resume that extends the schedule
         self.hook: Callable[[Trainer], None] | None = None
         self._t_window = time.monotonic()
 
@@ -134,8 +145,7 @@ class Trainer:
         return "pretrain" if self.steps == 0 else "interact"
 
     def beta(self) -> float:
-        frac = min(1.0, self.updates / max(1, self.cfg.total_updates))
-        return self.cfg.beta0 + (1.0 - self.cfg.beta0) * frac
+        return beta_at(self.updates, self.cfg.total_updates, self.beta_start)
 
     def ready_to_learn(self) -> bool:
         if self.steps < self.cfg.learning_starts and self.phase == "interact":
@@ -284,6 +294,7 @@ class Trainer:
             "ep_actions": list(self.ep_actions),
             "ep_return": self.ep_return,
             "window": dict(self.window),
+            "beta_start": list(self.beta_start),
         }
 
     def save_checkpoint(self) -> None:
@@ -327,6 +338,8 @@ class Trainer:
         self.ep_actions = list(t["ep_actions"])
         self.ep_return = float(t["ep_return"])
         self.window = dict(t["window"])
+        u0, b0 = t.get("beta_start", (0, self.cfg.beta0))
+        self.beta_start = (int(u0), float(b0))
         torch.set_rng_state(data["torch_rng"])
         self.replay_running_episode()
 
@@ -445,15 +458,32 @@ def resume(
     device: str | torch.device = "cpu",
     progress: bool = True,
     hook: Callable[[Trainer], None] | None = None,
+    changes: dict[str, Any] | None = None,
 ) -> TrainResult:
-    """Continue the run in `out` from its checkpoint."""
+    """Continue the run in `out` from its checkpoint.
+
+    `changes` may set the fields in RESUME_CHANGES, e.g. a larger `steps` to train longer.
+    """
+    changes = dict(changes or {})
+    bad = sorted(set(changes) - set(RESUME_CHANGES))
+    if bad:
+        raise ValueError(
+            f"a resumed run can change only {', '.join(RESUME_CHANGES)}, not {', '.join(bad)}"
+        )
     run = RunDir(out, resume=True)
     meta = run.read_config()
-    cfg = Config.from_dict(meta["config"])
+    saved = Config.from_dict(meta["config"])
     settings = EnvSettings.from_json(meta["settings"])
     data = read_checkpoint(run.checkpoint_path)
-    if data["config"] != cfg.to_dict():
+    cfg = Config.from_dict(data["config"])  # the config the saved state was trained with
+    if saved.replace(**{k: getattr(cfg, k) for k in RESUME_CHANGES}) != cfg:
         raise ValueError(f"{run.checkpoint_path}: config differs from {run.config_path}")
+    # changes made by an earlier resume that stopped before its first checkpoint, then these
+    changes = {**{k: getattr(saved, k) for k in RESUME_CHANGES}, **changes}
+    new = cfg.replace(**changes)
+    done = int(data["trainer"]["steps"])
+    if new.steps < done:
+        raise ValueError(f"--steps {new.steps} is below the {done} steps this run has taken")
     episodes: list[Any] = []
     if cfg.use_demos:
         if not meta.get("demos") or not Path(meta["demos"]).exists():
@@ -462,13 +492,24 @@ def resume(
         if demo_settings != settings:
             raise ValueError(f"{meta['demos']}: settings differ from the run's")
     display = ProgressDisplay(progress)
-    trainer = Trainer(cfg, run, settings, episodes, torch.device(device), display)
+    trainer = Trainer(new, run, settings, episodes, torch.device(device), display)
     trainer.load_checkpoint(data)
+    if new.steps != cfg.steps:  # beta goes on from where it is to 1 at the new end
+        u = trainer.updates
+        trainer.beta_start = (u, beta_at(u, cfg.total_updates, trainer.beta_start))
+    if new != saved:
+        diff = {k: v for k, v in new.to_dict().items() if v != meta["config"][k]}
+        meta["config"] = new.to_dict()
+        meta.setdefault("resumed_with", []).append(
+            {"update": trainer.updates, "step": trainer.steps, **diff}
+        )
+        run.write_config(meta)
     trainer.hook = hook
     run.open_logs(purge_update=trainer.updates, purge_step=trainer.steps)
     display.print(
         f"resuming {run.path} at update {trainer.updates}, step {trainer.steps} "
         f"({meta.get('preset', 'custom')})"
+        + (f", now to {new.steps} steps" if new.steps != cfg.steps else "")
     )
     return _run(trainer, f"{meta.get('preset', 'custom')} on {settings.display_name}")
 

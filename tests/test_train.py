@@ -79,6 +79,33 @@ def test_interrupted_and_resumed_equals_uninterrupted(cartpole_demos, tmp_path):
     assert rows(tmp_path / "cut" / "episodes.csv") == rows(tmp_path / "full" / "episodes.csv")
 
 
+def test_resume_can_extend_steps_and_beta_goes_on_from_where_it_was(cartpole_demos, tmp_path):
+    cfg = preset("dqfd", **TINY)  # 40 pre-training updates + 120 steps = 160 updates
+    run = tmp_path / "run"
+    cut = train(
+        cfg, run, cartpole_demos, progress=False, hook=interrupt_when(lambda tr: tr.updates == 100)
+    )
+    assert cut.interrupted and cut.updates == 100
+    with pytest.raises(ValueError, match="can change only steps"):
+        resume(run, progress=False, changes={"lr": 0.5})
+    with pytest.raises(ValueError, match="--steps 30 is below the 60 steps"):
+        resume(run, progress=False, changes={"steps": 30})
+    done = resume(run, progress=False, changes={"steps": 200})
+    assert not done.interrupted and (done.updates, done.steps) == (240, 200)
+    beta = {int(r["update"]): float(r["beta"]) for r in rows(run / "metrics.csv")}
+    b100 = 0.6 + 0.4 * 100 / 160  # where the first schedule had got to
+    for u in (10, 50, 100):
+        assert beta[u] == pytest.approx(0.6 + 0.4 * u / 160)
+    for u in (110, 170, 240):  # then linear from b100 to 1 at the new end
+        assert beta[u] == pytest.approx(b100 + (1 - b100) * (u - 100) / 140)
+    meta = json.loads((run / "config.json").read_text())
+    assert meta["config"]["steps"] == 200
+    assert meta["resumed_with"] == [{"update": 100, "step": 60, "steps": 200}]
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["config"]["steps"] == 200
+    again = resume(run, progress=False)  # finished: nothing more to do
+    assert (again.updates, again.steps) == (240, 200)
+
+
 def test_run_directory_contents(cartpole_demos, tmp_path):
     cfg = preset("dqfd", **TINY)
     r = train(cfg, tmp_path / "run", cartpole_demos, progress=False, preset="dqfd")
@@ -208,6 +235,10 @@ def test_cli_train_resume_conflicts_and_eval(cartpole_demos, tmp_path):
     assert "Traceback" not in res.output
     res = runner.invoke(main, ["train", "--resume", str(out), "--lr", "0.5"])
     assert res.exit_code == 1 and "--lr 0.5 differs" in res.output
+    res = runner.invoke(main, ["train", "--resume", str(out), "--steps", "10"])
+    assert res.exit_code == 1 and "--steps 10 is below the 20 steps" in res.output
+    res = runner.invoke(main, ["train", "--resume", str(out), "--steps", "30", "--quiet"])
+    assert res.exit_code == 0 and "done: 35 updates, 30 steps" in res.output, res.output
     res = runner.invoke(main, ["train", "--preset", "her", "--out", str(tmp_path / "x")])
     assert res.exit_code == 1 and "preset her needs demos" in res.output
     res = runner.invoke(
