@@ -35,6 +35,7 @@ BENCHMARKS: dict[str, tuple[str, list[str], list[str]]] = {
     "replay": ("bench_replay.py", [], ["--capacity", "100000", "--iters", "300", "--warmup", "50"]),
     "learner": ("bench_learner.py", [], ["--iters", "5", "--warmup", "1"]),
     "load": ("bench_load.py", [], ["--transitions", "20000", "--rounds", "1"]),
+    "checkpoint": ("bench_checkpoint.py", [], ["--transitions", "20000"]),
     "recorder": ("bench_recorder.py", [], ["--steps", "300"]),
     "import": ("bench_import.py", [], ["--rows", "401"]),
 }

@@ -304,7 +304,7 @@ class Trainer:
             "config": self.cfg.to_dict(),
             "settings": self.settings.to_json(),
             "agent": self.agent.state_dict(),
-            "replay": self.replay.state_dict(),
+            "replay": _as_tensors(self.replay.state_dict()),
             "trainer": self.trainer_state(),
             "torch_rng": torch.get_rng_state(),
         }
@@ -329,7 +329,7 @@ class Trainer:
 
     def load_checkpoint(self, data: dict[str, Any]) -> None:
         self.agent.load_state_dict(data["agent"])
-        self.replay.load_state_dict(data["replay"])
+        self.replay.load_state_dict(_as_arrays(data["replay"]))
         t = data["trainer"]
         self.steps, self.episodes = int(t["steps"]), int(t["episodes"])
         self.returns = list(t["returns"])
@@ -344,6 +344,17 @@ class Trainer:
         self.replay_running_episode()
 
 
+def _as_tensors(d: dict[str, Any]) -> dict[str, Any]:
+    """numpy arrays as tensors sharing their memory: torch.save writes a tensor's bytes as they
+    are, but pickles an array through a copy (1.5x bigger on disk, several copies in memory)."""
+    return {k: torch.from_numpy(v) if isinstance(v, np.ndarray) else v for k, v in d.items()}
+
+
+def _as_arrays(d: dict[str, Any]) -> dict[str, Any]:
+    """`_as_tensors` undone (checkpoints that hold arrays pass through)."""
+    return {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in d.items()}
+
+
 def _atomic_save(data: dict[str, Any], path: Path) -> None:
     tmp = path.with_name(path.name + ".tmp")
     torch.save(data, tmp)
@@ -354,7 +365,7 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     """A checkpoint written by `Trainer.save_checkpoint`; ValueError names what is wrong."""
     p = Path(path)
     try:
-        data = torch.load(p, map_location="cpu", weights_only=False)
+        data = torch.load(p, map_location="cpu", weights_only=False, mmap=True)
     except FileNotFoundError:
         raise ValueError(f"{p}: no such checkpoint") from None
     except Exception as e:  # a damaged or foreign file

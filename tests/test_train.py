@@ -190,6 +190,22 @@ def test_atari_frames_train_and_evaluate(atari_demos, tmp_path):
                  checkpoint_every=0, replay_capacity=1000)  # fmt: skip
     r = train(cfg, tmp_path / "atari", atari_demos, progress=False)
     assert (r.updates, r.steps) == (16, 10)
+    # the buffer is saved as tensors, byte for byte: pickled arrays took 1.5x the disk and
+    # several copies of the buffer in memory
+    path = tmp_path / "atari" / "checkpoint.pt"
+    ck = torch.load(path, weights_only=False)
+    arrays = {k: v for k, v in ck["replay"].items() if isinstance(v, torch.Tensor | np.ndarray)}
+    assert arrays and all(isinstance(v, torch.Tensor) for v in arrays.values())
+    assert ck["replay"]["frames"].shape[1:] == (84, 84)
+
+    def tensor_bytes(x) -> int:
+        if isinstance(x, torch.Tensor):
+            return x.numel() * x.element_size()
+        if isinstance(x, dict):
+            return sum(tensor_bytes(v) for v in x.values())
+        return sum(tensor_bytes(v) for v in x) if isinstance(x, list | tuple) else 0
+
+    assert path.stat().st_size < tensor_bytes(ck) + 200_000  # nothing big outside tensors
     res = evaluate(tmp_path / "atari", episodes=1, max_steps=20)
     assert len(res.scores) == 1 and res.best == res.mean
 
@@ -336,3 +352,17 @@ def test_device_choice():
     if not torch.cuda.is_available():
         with pytest.raises(ValueError, match="no CUDA GPU"):
             resolve_device("cuda")
+
+
+def test_checkpoint_benchmark_runs_and_tensors_are_the_size_of_the_buffer(capsys):
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_checkpoint.py"
+    spec = importlib.util.spec_from_file_location("bench_checkpoint", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.main(["--transitions", "3000"]) == 0
+    out = capsys.readouterr().out
+    ratios = [float(line.split(" | ")[3]) for line in out.splitlines() if "| tensors" in line]
+    assert len(ratios) == 1 and 0.98 < ratios[0] < 1.05  # file / buffer
+    assert "headline: saving as tensors takes" in out
