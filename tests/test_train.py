@@ -366,3 +366,25 @@ def test_checkpoint_benchmark_runs_and_tensors_are_the_size_of_the_buffer(capsys
     ratios = [float(line.split(" | ")[3]) for line in out.splitlines() if "| tensors" in line]
     assert len(ratios) == 1 and 0.98 < ratios[0] < 1.05  # file / buffer
     assert "headline: saving as tensors takes" in out
+
+
+def test_resume_refuses_a_damaged_or_foreign_checkpoint_in_one_line(cartpole_demos, tmp_path):
+    import hashlib
+
+    run = tmp_path / "run"
+    train(preset("dqfd", **TINY), run, cartpole_demos, progress=False)
+    ck = run / "checkpoint.pt"
+    whole = ck.read_bytes()
+    for damage, message in [
+        (whole[: len(whole) // 2], "not a readable checkpoint"),  # cut mid-write
+        (b"not a torch file at all", "not a readable checkpoint"),
+    ]:
+        ck.write_bytes(damage)
+        digest = hashlib.sha256(damage).hexdigest()
+        res = CliRunner().invoke(main, ["train", "--resume", str(run), "--quiet"])
+        assert res.exit_code == 1 and message in res.output and "Traceback" not in res.output
+        assert len(res.output.strip().splitlines()) == 1
+        assert hashlib.sha256(ck.read_bytes()).hexdigest() == digest  # left as it was
+    torch.save({"format": "something-else"}, ck)
+    with pytest.raises(ValueError, match="not a dqfd training checkpoint"):
+        resume(run, progress=False)
