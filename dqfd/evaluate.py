@@ -32,7 +32,8 @@ def load_network(
     """The online network of a run directory, its model.pt or its checkpoint.pt."""
     p = _model_file(path)
     try:
-        data = torch.load(p, map_location="cpu", weights_only=False)
+        # mapped: a checkpoint's replay buffer (GBs) is never read, only its network
+        data = torch.load(p, map_location="cpu", weights_only=False, mmap=True)
     except Exception as e:  # a damaged or foreign file
         raise ValueError(f"{p}: not a readable model ({type(e).__name__}: {e})") from None
     if not isinstance(data, dict) or data.get("format") not in ("dqfd-model", "dqfd-checkpoint"):

@@ -505,6 +505,7 @@ def resume(
     display = ProgressDisplay(progress)
     trainer = Trainer(new, run, settings, episodes, torch.device(device), display)
     trainer.load_checkpoint(data)
+    del data  # its tensors map the checkpoint file: unmap it before it is replaced
     if new.steps != cfg.steps:  # beta goes on from where it is to 1 at the new end
         u = trainer.updates
         trainer.beta_start = (u, beta_at(u, cfg.total_updates, trainer.beta_start))

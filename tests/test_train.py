@@ -106,6 +106,21 @@ def test_resume_can_extend_steps_and_beta_goes_on_from_where_it_was(cartpole_dem
     assert (again.updates, again.steps) == (240, 200)
 
 
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs /proc")
+def test_a_resumed_run_does_not_keep_the_old_checkpoint_mapped(cartpole_demos, tmp_path):
+    run = tmp_path / "run"
+    train(preset("dqfd", **TINY), run, cartpole_demos, progress=False,
+          hook=interrupt_when(lambda tr: tr.updates == 30))  # fmt: skip
+    seen = []
+
+    def hook(tr):  # the checkpoint is read memory-mapped; the mapping must be gone by now
+        if not seen:
+            seen.append("checkpoint.pt" in Path("/proc/self/maps").read_text())
+
+    resume(run, progress=False, hook=hook)
+    assert seen == [False]
+
+
 def test_run_directory_contents(cartpole_demos, tmp_path):
     cfg = preset("dqfd", **TINY)
     r = train(cfg, tmp_path / "run", cartpole_demos, progress=False, preset="dqfd")
