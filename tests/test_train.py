@@ -106,6 +106,26 @@ def test_resume_can_extend_steps_and_beta_goes_on_from_where_it_was(cartpole_dem
     assert (again.updates, again.steps) == (240, 200)
 
 
+def test_an_extension_survives_a_crash_before_its_first_checkpoint(cartpole_demos, tmp_path):
+    run = tmp_path / "run"
+    train(preset("dqfd", **TINY), run, cartpole_demos, progress=False,
+          hook=interrupt_when(lambda tr: tr.updates == 100))  # fmt: skip
+
+    def crash(tr):
+        raise RuntimeError("power cut")
+
+    with pytest.raises(RuntimeError, match="power cut"):
+        resume(run, progress=False, hook=crash, changes={"steps": 200})
+    ck = torch.load(run / "checkpoint.pt", weights_only=False)
+    assert ck["config"]["steps"] == 120 and ck["agent"]["updates"] == 100  # nothing saved
+    assert json.loads((run / "config.json").read_text())["config"]["steps"] == 200
+    done = resume(run, progress=False)  # the recorded extension still applies
+    assert (done.updates, done.steps) == (240, 200)
+    beta = {int(r["update"]): float(r["beta"]) for r in rows(run / "metrics.csv")}
+    b100 = 0.6 + 0.4 * 100 / 160
+    assert beta[170] == pytest.approx(b100 + (1 - b100) * 70 / 140)
+
+
 @pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs /proc")
 def test_a_resumed_run_does_not_keep_the_old_checkpoint_mapped(cartpole_demos, tmp_path):
     run = tmp_path / "run"
