@@ -27,7 +27,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.bench_replay import episodes, rss_bytes  # noqa: E402
+from benchmarks.bench_replay import fill, rss_bytes  # noqa: E402
 from benchmarks.machine import describe  # noqa: E402
 from dqfd.replay import PrioritizedReplay  # noqa: E402
 from dqfd.train import _as_arrays, _as_tensors, read_checkpoint  # noqa: E402
@@ -46,13 +46,7 @@ def peak_rss() -> int:
 def filled_replay(n: int, seed: int) -> PrioritizedReplay:
     pool = np.random.default_rng(seed).integers(0, 256, (512, 84, 84), dtype=np.uint8)
     replay = PrioritizedReplay(n, (84, 84), np.uint8, 4, n_step=10, alpha=0.4, seed=seed)
-    for ids, terminated in episodes(n, 2000, seed):
-        frames = pool[ids % len(pool)]
-        replay.begin_episode(frames[0])
-        last = len(ids) - 2
-        for t in range(len(ids) - 1):
-            end = t == last
-            replay.add(1, 0.5, frames[t + 1], end and terminated, end and not terminated)
+    fill(replay, pool, n, 2000, seed)
     return replay
 
 

@@ -60,6 +60,29 @@ def episodes(capacity: int, mean_len: int, seed: int) -> Iterator[tuple[np.ndarr
         start += n + 1
 
 
+def fill(
+    replay: PrioritizedReplay, pool: np.ndarray, n: int, mean_len: int, seed: int, what: str = ""
+) -> None:
+    """Add `n` transitions of synthetic episodes (frames from `pool`, random actions) one
+    `add()` at a time, with a progress line when `what` names the job."""
+    rng = np.random.default_rng(seed)
+    progress = Progress(what, n) if what else None
+    done = 0
+    for ids, terminated in episodes(n, mean_len, seed):
+        frames = pool[ids % len(pool)]
+        replay.begin_episode(frames[0])
+        steps = len(ids) - 1
+        actions = rng.integers(0, 18, steps)
+        for t in range(steps):
+            end = t == steps - 1
+            replay.add(
+                int(actions[t]), 0.5, frames[t + 1], end and terminated, end and not terminated
+            )
+        done += steps
+        if progress is not None:
+            progress(done)
+
+
 class Progress:
     """A one-line progress counter on stderr."""
 
@@ -93,23 +116,10 @@ def bench_ours(args, pool: np.ndarray) -> dict:
     replay = PrioritizedReplay(
         args.capacity, FRAME, np.uint8, STACK, n_step=10, alpha=0.4, backend=args.backend
     )
-    progress = Progress("filling dqfd replay", args.capacity)
-    done = 0
     t0 = time.perf_counter()
-    rng = np.random.default_rng(args.seed)
-    for ids, terminated in episodes(args.capacity, args.episode_length, args.seed):
-        frames = pool[ids % len(pool)]
-        replay.begin_episode(frames[0])
-        n = len(ids) - 1
-        actions = rng.integers(0, 18, n)
-        for t in range(n):
-            last = t == n - 1
-            replay.add(
-                int(actions[t]), 0.5, frames[t + 1], last and terminated, last and not terminated
-            )
-        done += n
-        progress(done)
+    fill(replay, pool, args.capacity, args.episode_length, args.seed, "filling dqfd replay")
     fill_s = time.perf_counter() - t0
+    rng = np.random.default_rng(args.seed)
     rss = rss_bytes() - rss0
     slots = np.arange(replay.tree.size)
     replay.update_priorities(slots, rng.exponential(size=slots.size))  # non-uniform priorities
