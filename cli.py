@@ -401,7 +401,12 @@ def _resume_conflicts(
     from dqfd.train import RESUME_CHANGES
 
     for name, value in overrides.items():
-        if name not in RESUME_CHANGES and meta["config"].get(name) != value:
+        if name == "precision" and value != meta["config"].get("precision", "fp32"):
+            out.append(
+                f"--precision {value}: this run trains in {meta['config'].get('precision')} "
+                "and resumes only in the precision it started with (leave --precision out)"
+            )
+        elif name not in RESUME_CHANGES and meta["config"].get(name) != value:
             flag = "--" + name.replace("_", "-")
             out.append(f"{flag} {value} differs from the run's {name}={meta['config'].get(name)}")
     return out
@@ -433,6 +438,7 @@ def _resume_conflicts(
     help="CPU threads for torch. More than 1 only helps on an idle machine with big nets; "
     "when processes compete for cores, extra threads make updates several times slower.",
 )
+@click.option("--bf16", "bf16_alias", is_flag=True, hidden=True, help="= --precision bf16.")
 @_config_options
 @one_line_errors
 def train(
@@ -443,6 +449,7 @@ def train(
     device: str,
     quiet: bool,
     threads: int,
+    bf16_alias: bool,
     **fields: Any,
 ) -> None:
     """Train DQfD (or one of the paper's baselines, by --preset) on a demo file.
@@ -457,6 +464,11 @@ def train(
 
     torch.set_num_threads(threads)
     overrides = {k: v for k, v in fields.items() if v is not None}
+    if bf16_alias:  # the flag before --precision existed
+        if overrides.get("precision", "bf16") != "bf16":
+            other = overrides["precision"]
+            raise click.ClickException(f"--bf16 conflicts with --precision {other}")
+        overrides["precision"] = "bf16"
     dev = resolve_device(device)
     if resume_dir is not None:
         from pathlib import Path
@@ -467,6 +479,10 @@ def train(
         if out is not None and Path(out).resolve() != Path(resume_dir).resolve():
             raise click.ClickException(f"--out {out} and --resume {resume_dir} name different runs")
         meta = RunDir(resume_dir, resume=True).read_config()
+        if overrides.get("precision") == "auto":
+            from dqfd.precision import resolve_precision
+
+            overrides["precision"] = resolve_precision("auto", dev)[0]
         conflicts = _resume_conflicts(meta, preset, demos, overrides)
         if conflicts:
             raise click.ClickException(f"--resume {resume_dir}: {conflicts[0]}")

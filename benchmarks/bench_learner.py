@@ -1,28 +1,39 @@
-"""Learner updates/s: the full DQfD update against bare forward/backward/Adam steps, same run.
+"""Learner updates/s: the full DQfD update in fp32 and bf16 against bare network passes, same run.
 
     .venv/bin/python benchmarks/bench_learner.py [--iters 30] [--threads 2] [--device cpu]
 
 One minibatch of 32 stacked Atari states (from data/sample_demos.h5 through the prioritized
-replay when it exists, else random frames) is used by every variant:
+replay when it exists, else random frames) is used by every variant. All Atari variants use
+channels_last (the default). The DQfD variants are `Agent.update(batch)`: 1-step and n-step
+double DQN, margin, L2, target schedule, per-sample weights and TD errors back to numpy:
 
-  bare-1   forward of Q(s) on the 32 states, backward, Adam step (no DQfD work at all)
-  bare-4   the same plus the three no-grad forwards a double-DQN update cannot avoid
-           (online and target on s_t+1 and s_t+n): the same network work as a DQfD update
-  dqfd     `Agent.update(batch)`: 1-step and n-step double-DQN, margin, L2, target schedule,
-           per-sample weights and TD errors back to numpy for the priorities
+  fp32 as filed   fp32 with foreach Adam: the update when the speed issue was filed (baseline)
+  fp32 autocast   the same under torch.autocast(bfloat16) around the forward passes (what
+                  `--bf16` did when the issue was filed)
+  fp32            `--precision fp32` now (fused Adam)
+  bf16            `--precision bf16` (and `auto` on CPUs with AMX/AVX512-BF16): bf16 copies of
+                  the weights for the passes, float32 master weights, fused Adam
 
-`dqfd bf16 channels_last` is the same update under bfloat16 autocast (`--bf16`), reported
-as a speed-up over fp32 only (it does different arithmetic). Variants run interleaved,
-round by round, and the median time per update is reported, so a busy machine slows all
-of them alike; the process CPU time per update is reported beside the wall time, as it is
-far less sensitive to other processes on a shared machine (use --threads 1 there: idle
-threads spin and inflate it). Each fp32 variant is measured with the default memory format
-and with channels_last. The bar: dqfd >= 0.85 x bare-4 updates/s.
+and the bare variants are the same network work with a trivial loss, nothing else:
+
+  bare-4 fp32     uint8 frames cast (not scaled), forward of Q(s) on 32 states, backward, the
+                  three no-grad forwards a double-DQN update cannot avoid (online and target on
+                  s_t+1 and s_t+n, one call of 64 states each), and a fused Adam step: the
+                  network work of an update
+  bare-4 bf16     the same on a network cast to bfloat16 (weights, activations and Adam in bf16:
+                  no master weights, no float32 output layers)
+  passes bf16     bare-4 bf16 without the Adam step
+
+Variants run interleaved, round by round, and the median time per update is reported, so a
+busy machine slows all of them alike; the process CPU time per update is reported beside the
+wall time (use --threads 1 on a shared machine: idle threads spin and inflate it).
+Bars (issue 10): bf16 >= 3.0 x fp32-as-filed updates/s, and bf16 >= 0.85 x bare-4 bf16.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import statistics
 import sys
 import time
@@ -36,6 +47,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.machine import describe  # noqa: E402
 from dqfd.agent import Agent  # noqa: E402
 from dqfd.config import Config  # noqa: E402
+from dqfd.precision import bf16_support  # noqa: E402
 
 SAMPLE = Path(__file__).resolve().parents[1] / "data" / "sample_demos.h5"
 
@@ -76,21 +88,47 @@ def make_batch(batch_size: int) -> tuple[object, str]:
     return rb.sample(batch_size, 0.6), source
 
 
-def bare_step(agent: Agent, batch: object, extra_forwards: bool) -> None:
-    """Forward, backward and Adam step with a trivial loss (and optionally the next-state
-    forwards), converting the uint8 batch the same way the learner does."""
-    b = len(batch.actions)
-    arrays = [batch.obs, batch.next_obs, batch.n_next_obs] if extra_forwards else [batch.obs]
-    states = agent._states(arrays)
-    q = agent.online(states[:b])
-    if extra_forwards:
+class AutocastAgent(Agent):
+    """The fp32 learner with its forward passes under bf16 autocast (the old `--bf16`)."""
+
+    def loss_inputs(self, batch: object) -> object:
+        with torch.autocast(self.device.type, dtype=torch.bfloat16):
+            return super().loss_inputs(batch)
+
+
+def as_filed(agent: Agent) -> Agent:
+    """`agent` with the foreach Adam the learner used when the speed issue was filed."""
+    agent.optimizer = torch.optim.Adam(
+        agent.online.parameters(), lr=agent.cfg.lr, eps=agent.cfg.adam_eps, foreach=True
+    )
+    return agent
+
+
+class Bare:
+    """The network work of an update with a trivial loss: forward+backward on B, no-grad
+    online and target forwards on 2B, and (optionally) a fused Adam step on its own weights."""
+
+    def __init__(self, agent: Agent, dtype: torch.dtype, optimizer: bool):
+        self.agent = agent
+        self.net = copy.deepcopy(agent.online).to(dtype)
+        self.target = copy.deepcopy(self.net).requires_grad_(False)
+        self.dtype = dtype
+        self.opt = torch.optim.Adam(self.net.parameters(), fused=True) if optimizer else None
+
+    def __call__(self, batch: object) -> None:
+        b = len(batch.actions)
+        block = np.concatenate([batch.obs, batch.next_obs, batch.n_next_obs])
+        # the cheapest conversion (no scaling: its values do not matter to the timing)
+        x = torch.from_numpy(block).to(self.agent.device).to(self.dtype)
+        x = x.contiguous(memory_format=torch.channels_last)
+        q = self.net(x[:b])
         with torch.no_grad():
-            agent.online(states[b:])
-            agent.target(states[b:])
-    loss = q.mean()
-    agent.optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    agent.optimizer.step()
+            self.net(x[b:])
+            self.target(x[b:])
+        self.net.zero_grad(set_to_none=True)
+        q.float().mean().backward()
+        if self.opt is not None:
+            self.opt.step()
 
 
 def main() -> None:
@@ -105,16 +143,19 @@ def main() -> None:
     dev = torch.device(args.device)
     batch, source = make_batch(args.batch)
 
-    variants = {}
-    for cl in (False, True):
-        tag = " channels_last" if cl else ""
-        cfg = Config().replace(channels_last=cl)
-        agents = {k: Agent(cfg, (4, 84, 84), 18, dev) for k in ("bare-1", "bare-4", "dqfd")}
-        variants[f"bare-1{tag}"] = lambda a=agents["bare-1"]: bare_step(a, batch, False)
-        variants[f"bare-4{tag}"] = lambda a=agents["bare-4"]: bare_step(a, batch, True)
-        variants[f"dqfd{tag}"] = lambda a=agents["dqfd"]: a.update(batch)
-    bf16 = Agent(Config().replace(channels_last=True, bf16=True), (4, 84, 84), 18, dev)
-    variants["dqfd bf16 channels_last"] = lambda: bf16.update(batch)
+    def agent(precision: str, cls: type[Agent] = Agent) -> Agent:
+        return cls(Config().replace(precision=precision), (4, 84, 84), 18, dev)
+
+    fp32_bare_agent = agent("fp32")
+    variants = {
+        "fp32 as filed": as_filed(agent("fp32")).update,
+        "fp32 autocast": as_filed(agent("fp32", AutocastAgent)).update,
+        "fp32": agent("fp32").update,
+        "bf16": agent("bf16").update,
+        "bare-4 fp32": Bare(fp32_bare_agent, torch.float32, True),
+        "bare-4 bf16": Bare(fp32_bare_agent, torch.bfloat16, True),
+        "passes bf16": Bare(fp32_bare_agent, torch.bfloat16, False),
+    }
 
     def sync() -> None:
         if dev.type == "cuda":
@@ -126,50 +167,40 @@ def main() -> None:
         for name, fn in variants.items():
             sync()
             t0, c0 = time.perf_counter(), time.process_time()
-            fn()
+            fn(batch)
             sync()
             if i >= args.warmup:
                 times[name].append(time.perf_counter() - t0)
                 cpu[name].append(time.process_time() - c0)
     med = {k: statistics.median(v) for k, v in times.items()}
     cmed = {k: statistics.median(v) for k, v in cpu.items()}
+    base = "fp32 as filed"
 
-    print(f"machine: {machine()}, device {dev}")
+    print(f"machine: {machine()}, device {dev}; bf16 units: {bf16_support(dev)[1]}")
     print(f"batch: {args.batch} states of 4x84x84 uint8 ({source}); {args.iters} rounds, median")
     print()
-    print(
-        "| variant | wall ms / update | updates/s | dqfd / bare-4 | dqfd / bare-1 "
-        "| CPU ms / update | dqfd / bare-4 (CPU) |"
-    )
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    print("| variant | wall ms / update | updates/s | x fp32 as filed | CPU ms / update |")
+    print("|---|---:|---:|---:|---:|")
     for name, t in med.items():
-        tag = " channels_last" if name.endswith("channels_last") else ""
-        dq = name.startswith("dqfd") and "bf16" not in name
-        ratios = (
-            med[f"bare-4{tag}"] / t if dq else float("nan"),
-            med[f"bare-1{tag}"] / t if dq else float("nan"),
-            cmed[f"bare-4{tag}"] / cmed[name] if dq else float("nan"),
-        )
-        r4, r1, rc = (f"{r:.2f}" if r == r else "" for r in ratios)
         print(
-            f"| {name} | {t * 1e3:.1f} | {1 / t:.1f} | {r4} | {r1} | {cmed[name] * 1e3:.1f} "
-            f"| {rc} |"
+            f"| {name} | {t * 1e3:.1f} | {1 / t:.1f} | {med[base] / t:.2f} "
+            f"| {cmed[name] * 1e3:.1f} |"
         )
-    best = min(("dqfd", "dqfd channels_last"), key=lambda k: med[k])
     print()
-    ratio = med[best.replace("dqfd", "bare-4")] / med[best]
-    cratio = cmed[best.replace("dqfd", "bare-4")] / cmed[best]
-    verdict = "meets" if ratio >= 0.85 else "MISSES"
+    speedup = med[base] / med["bf16"]
+    vs_bare = med["bare-4 bf16"] / med["bf16"]
+    vs_passes = med["passes bf16"] / med["bf16"]
+    fp32_bare = med["bare-4 fp32"] / med["fp32"]
     print(
-        f"fastest DQfD update: {best}, {1 / med[best]:.1f} updates/s, {ratio:.2f} x bare-4 "
-        f"by wall time ({verdict} the 0.85 bar), {cratio:.2f} x by CPU time; channels_last "
-        f"speed-up on dqfd: {med['dqfd'] / med['dqfd channels_last']:.2f}x wall, "
-        f"{cmed['dqfd'] / cmed['dqfd channels_last']:.2f}x CPU"
+        f"bf16 update: {1 / med['bf16']:.1f} updates/s = {speedup:.2f} x fp32 as filed "
+        f"({'meets' if speedup >= 3.0 else 'MISSES'} the 3.0 bar) and {vs_bare:.2f} x bare-4 bf16 "
+        f"({'meets' if vs_bare >= 0.85 else 'MISSES'} the 0.85 bar); {vs_passes:.2f} x the bf16 "
+        "passes alone (no optimizer step)"
     )
-    fp, bf = "dqfd channels_last", "dqfd bf16 channels_last"
     print(
-        f"bf16 autocast (--bf16, off by default): {med[fp] / med[bf]:.2f}x wall, "
-        f"{cmed[fp] / cmed[bf]:.2f}x CPU over fp32 channels_last"
+        f"fp32 update (fused Adam): {1 / med['fp32']:.1f} updates/s = "
+        f"{med[base] / med['fp32']:.2f} x as filed, {fp32_bare:.2f} x bare-4 fp32; autocast as "
+        f"filed: {med[base] / med['fp32 autocast']:.2f} x"
     )
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import copy
 from typing import Any
 
@@ -10,8 +9,9 @@ import numpy as np
 import torch
 
 from dqfd.config import Config
-from dqfd.loss import LossInputs, LossOutput, add_l2_gradient, dqfd_loss
+from dqfd.loss import LossInputs, LossOutput, dqfd_loss, l2_penalty
 from dqfd.network import build_network, prepare_input
+from dqfd.precision import ComputeCopy, resolve_precision
 
 
 class FrameStack:
@@ -59,6 +59,18 @@ class Agent:
 
     `batch` is a `dqfd.replay.Batch` (numpy arrays). The target network is a hard copy of
     the online one, refreshed every `cfg.target_update` updates.
+
+    Precision (`cfg.precision`; `auto` is resolved by `dqfd.precision.resolve_precision`):
+    `online` and `target` always hold float32 master weights, which Adam (moments included)
+    updates and checkpoints save. In bf16 the forward and backward passes run on bfloat16
+    compute copies of them (`work`, `work_target`, see `dqfd.precision.ComputeCopy`): frames go
+    uint8 -> bf16 once, the bf16 gradients are copied into the masters' float32 `.grad`, and
+    after each step the masters are cast back into the copies. Q-values, targets, the loss,
+    importance weights and TD errors are float32 in both precisions.
+
+    The L2 term l3 * ||theta||^2 is applied by Adam: `weight_decay = 2 * l3` adds 2 * l3 *
+    theta to each gradient (torch's Adam, not AdamW, so exactly the gradient of that term) in
+    the same fused pass over the weights. Its value is `l2_norm()`, read when logging.
     """
 
     def __init__(
@@ -73,6 +85,8 @@ class Agent:
         self.n_actions = int(n_actions)
         self.state_shape = tuple(state_shape)
         self.frames = len(self.state_shape) == 3
+        self.precision, self.precision_reason = resolve_precision(cfg.precision, self.device)
+        self.dtype = torch.bfloat16 if self.precision == "bf16" else torch.float32
         torch.manual_seed(cfg.seed)
         self.online = build_network(
             self.state_shape, self.n_actions, cfg.dueling, cfg.mlp_hidden, cfg.mlp_layers
@@ -83,19 +97,34 @@ class Agent:
         self.online.to(memory_format=self.memory_format)
         self.target = copy.deepcopy(self.online)
         self.target.requires_grad_(False)
-        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
+        self.copies: tuple[ComputeCopy, ComputeCopy] | None = None
+        if self.dtype == torch.float32:
+            self.work, self.work_target = self.online, self.target
+        else:
+            self.copies = (ComputeCopy(self.online), ComputeCopy(self.target))
+            self.work, self.work_target = self.copies[0].net, self.copies[1].net
+        # what uint8 frames are divided by on the way in (1 where the copy folded it in)
+        self.input_divisor = float(getattr(self.work, "input_divisor", 1.0))
+        self.optimizer = make_adam(
+            self.online.parameters(), cfg.lr, cfg.adam_eps, weight_decay=2.0 * cfg.lambda_l2
+        )
         self.updates = 0
         self.rng = np.random.default_rng([cfg.seed, 1])  # exploration draws
         self.needs_td = cfg.lambda_dq > 0 or cfg.lambda_nstep > 0
 
     # --- learning --------------------------------------------------------------------------
     def _states(self, arrays: list[np.ndarray]) -> torch.Tensor:
-        """Stack state arrays into one tensor on the device, uint8 -> float once."""
+        """Stack state arrays into one tensor on the device in the compute dtype (and memory
+        format), uint8 -> float in one pass."""
         block = arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
-        t = prepare_input(torch.from_numpy(block).to(self.device, non_blocking=True))
-        if self.frames:
-            t = t.contiguous(memory_format=self.memory_format)
-        return t
+        t = torch.from_numpy(block)
+        if self.device.type == "cuda":
+            t = t.pin_memory()
+        t = t.to(self.device, non_blocking=True)
+        if not self.frames:
+            return t.to(self.dtype)
+        t = prepare_input(t, self.dtype, self.input_divisor)
+        return t.contiguous(memory_format=self.memory_format)
 
     def loss_inputs(self, batch: Any) -> LossInputs:
         """Forward passes for one minibatch: Q(s) with gradients, next-state values without."""
@@ -105,24 +134,19 @@ class Agent:
         def col(a: np.ndarray, dtype: torch.dtype) -> torch.Tensor:
             return torch.as_tensor(a, dtype=dtype).to(dev, non_blocking=True)
 
-        autocast = (
-            torch.autocast(dev.type, dtype=torch.bfloat16)
-            if self.cfg.bf16
-            else contextlib.nullcontext()
-        )
-        with autocast:  # Q-values come out in float32 either way
-            if self.needs_td:
-                states = self._states([batch.obs, batch.next_obs, batch.n_next_obs])
-                q = self.online(states[:b]).float()
-                with torch.no_grad():
-                    nxt = states[b:]
-                    q_on = self.online(nxt).float()
-                    q_tg = self.target(nxt).float()
-                next_online, n_next_online = q_on[:b], q_on[b:]
-                next_target, n_next_target = q_tg[:b], q_tg[b:]
-            else:
-                q = self.online(self._states([batch.obs])).float()
-                next_online = n_next_online = next_target = n_next_target = None
+        # Q-values come out in float32 in either precision
+        if self.needs_td:
+            states = self._states([batch.obs, batch.next_obs, batch.n_next_obs])
+            q = self.work(states[:b]).float()
+            with torch.no_grad():
+                nxt = states[b:]
+                q_on = self.work(nxt).float()
+                q_tg = self.work_target(nxt).float()
+            next_online, n_next_online = q_on[:b], q_on[b:]
+            next_target, n_next_target = q_tg[:b], q_tg[b:]
+        else:
+            q = self.work(self._states([batch.obs])).float()
+            next_online = n_next_online = next_target = n_next_target = None
         return LossInputs(
             q=q,
             actions=col(batch.actions, torch.int64),
@@ -139,39 +163,46 @@ class Agent:
         )
 
     def backward(self, batch: Any) -> LossOutput:
-        """Gradients of the full DQfD loss (L2 included) on `batch` in the online net's `.grad`."""
+        """Gradients of the minibatch loss (J without the L2 term, which Adam adds) on `batch`
+        in the online (master) net's float32 `.grad`."""
         out = dqfd_loss(self.loss_inputs(batch), self.cfg)
-        self.optimizer.zero_grad(set_to_none=True)
+        self.work.zero_grad(set_to_none=True)
         out.loss.backward()
-        if self.cfg.lambda_l2 > 0:
-            l2 = add_l2_gradient(self.online.parameters(), self.cfg.lambda_l2)
-            out.parts["l2"] = l2
-            out.parts["total"] = out.parts["total"] + self.cfg.lambda_l2 * l2
+        if self.copies is not None:
+            self.copies[0].push_grads()
         return out
 
-    def update(self, batch: Any) -> tuple[np.ndarray, dict[str, float]]:
-        """One gradient step on `batch`; returns per-sample |TD error| and the loss parts."""
+    def update(self, batch: Any) -> tuple[np.ndarray, dict[str, torch.Tensor]]:
+        """One gradient step on `batch`; returns per-sample |TD error| (for the priorities) and
+        the minibatch loss parts as 0-d tensors (read them when logging, not every update)."""
         out = self.backward(batch)
-        if self.cfg.grad_clip > 0:
+        if self.cfg.grad_clip > 0:  # clips the minibatch loss's gradient; L2 is added after
             torch.nn.utils.clip_grad_norm_(self.online.parameters(), self.cfg.grad_clip)
         self.optimizer.step()
+        if self.copies is not None:
+            self.copies[0].pull()
         self.updates += 1
         if self.updates % self.cfg.target_update == 0:
             self.sync_target()
-        names = list(out.parts)
-        values = torch.stack([out.parts[k] for k in names]).tolist()
-        return out.td_errors.cpu().numpy(), dict(zip(names, values, strict=True))
+        return out.td_errors.cpu().numpy(), out.parts
+
+    @torch.no_grad()
+    def l2_norm(self) -> float:
+        """||theta||^2 over the online net's weights and biases (the J_L2 of the loss)."""
+        return float(l2_penalty(self.online.parameters()))
 
     def sync_target(self) -> None:
         """Hard copy of the online weights into the target network."""
         self.target.load_state_dict(self.online.state_dict())
+        if self.copies is not None:
+            self.copies[1].pull()
 
     # --- acting ----------------------------------------------------------------------------
     @torch.no_grad()
     def q_values(self, state: np.ndarray) -> np.ndarray:
-        """Online Q(state, .) for one state."""
+        """Online Q(state, .) for one state, in the learner's precision."""
         x = self._states([np.asarray(state)[None]])
-        return self.online(x)[0].cpu().numpy()
+        return self.work(x)[0].float().cpu().numpy()
 
     def act(self, state: np.ndarray, eps: float) -> int:
         """Epsilon-greedy action; one uniform draw per call (plus one when exploring)."""
@@ -194,5 +225,21 @@ class Agent:
         self.target.load_state_dict(d["target"])
         # a copy: torch's Adam would otherwise share moment tensors with the source
         self.optimizer.load_state_dict(copy.deepcopy(d["optimizer"]))
+        if self.copies is not None:
+            for c in self.copies:
+                c.pull()
         self.updates = int(d["updates"])
         self.rng.bit_generator.state = d["rng"]
+
+
+def make_adam(
+    params: Any, lr: float, eps: float, weight_decay: float = 0.0
+) -> torch.optim.Optimizer:
+    """Adam with torch's fused kernel (one pass over the weights instead of several; measured
+    in benchmarks/bench_learner.py), else the foreach implementation of the same algorithm."""
+    params = list(params)
+    kw = dict(lr=lr, eps=eps, weight_decay=weight_decay)
+    try:
+        return torch.optim.Adam(params, fused=True, **kw)
+    except (RuntimeError, ValueError):  # pragma: no cover - devices without a fused Adam
+        return torch.optim.Adam(params, foreach=True, **kw)

@@ -15,6 +15,7 @@ from typing import Any
 
 SUPERVISED_KINDS = ("margin", "cross_entropy")
 TD_KINDS = ("huber", "mse")
+PRECISIONS = ("auto", "fp32", "bf16")
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,7 @@ class Config:
     mlp_hidden: int = 128  # width of the vector-observation MLP
     mlp_layers: int = 2  # hidden layers of the vector-observation MLP
     channels_last: bool = True  # Atari network memory format (about 8% faster on CPU)
-    bf16: bool = False  # bfloat16 autocast of the forward passes (CPUs with AMX, GPUs)
+    precision: str = "auto"  # auto (bf16 where the CPU/GPU has bf16 matrix units), fp32, bf16
     # --- run -------------------------------------------------------------------------------
     log_every: int = 100  # updates between metric rows
     checkpoint_every: int = 50_000  # updates between checkpoints (and one at the end)
@@ -73,6 +74,8 @@ class Config:
             problems.append(f"supervised must be one of {', '.join(SUPERVISED_KINDS)}")
         if self.td_loss not in TD_KINDS:
             problems.append(f"td_loss must be one of {', '.join(TD_KINDS)}")
+        if self.precision not in PRECISIONS:
+            problems.append(f"precision must be one of {', '.join(PRECISIONS)}")
         for name in (
             "n_step",
             "batch_size",
@@ -128,6 +131,9 @@ class Config:
     def from_dict(cls, data: dict[str, Any]) -> Config:
         """Parse a dict written by `to_dict`; unknown keys and wrong types are errors."""
         hints = {f.name: f.type for f in fields(cls)}
+        if "bf16" in data and "precision" not in data:  # written before `precision` existed
+            data = {**data, "precision": "bf16" if data["bf16"] else "fp32"}
+            del data["bf16"]
         unknown = sorted(set(data) - set(hints))
         if unknown:
             raise ValueError(f"unknown config fields: {', '.join(unknown)}")

@@ -14,7 +14,8 @@ from datasets.env import EnvSettings, make_env
 from datasets.episode import Policy, rollout
 from dqfd.agent import FrameStack
 from dqfd.config import Config
-from dqfd.network import build_network, prepare_input
+from dqfd.network import build_network
+from dqfd.precision import ComputeCopy, resolve_precision
 
 
 def _model_file(path: str | os.PathLike) -> Path:
@@ -27,9 +28,11 @@ def _model_file(path: str | os.PathLike) -> Path:
 
 
 def load_network(
-    path: str | os.PathLike, device: str | torch.device = "cpu"
+    path: str | os.PathLike, device: str | torch.device = "cpu", precision: str | None = None
 ) -> tuple[torch.nn.Module, Config, EnvSettings]:
-    """The online network of a run directory, its model.pt or its checkpoint.pt."""
+    """The online network of a run directory, its model.pt or its checkpoint.pt, computing in
+    `precision` (default: the run's; bf16 gives a `dqfd.precision.ComputeCopy` of the float32
+    weights, which takes uint8 frames)."""
     p = _model_file(path)
     try:
         # mapped: a checkpoint's replay buffer (GBs) is never read, only its network
@@ -50,6 +53,9 @@ def load_network(
     except RuntimeError as e:
         raise ValueError(f"{p}: weights do not fit the network: {str(e).splitlines()[0]}") from None
     net.to(device).eval()
+    chosen, _ = resolve_precision(precision or cfg.precision, torch.device(device))
+    if chosen == "bf16":
+        net = ComputeCopy(net).net.eval()
     return net, cfg, settings
 
 
@@ -88,8 +94,8 @@ class NetworkPolicy:
         self._last_frame = frame
         if self.rng.random() < self.eps:
             return int(self.rng.integers(self.n_actions))
-        x = prepare_input(torch.from_numpy(np.ascontiguousarray(state)[None]).to(self.device))
-        return int(self.net(x)[0].argmax())
+        x = torch.from_numpy(np.ascontiguousarray(state)[None]).to(self.device)
+        return int(self.net(x)[0].argmax())  # the network converts uint8 frames itself
 
 
 # Settings that change what the network sees or what its actions mean; the others (no-op

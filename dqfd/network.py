@@ -6,6 +6,14 @@ import torch
 from torch import nn
 
 
+class OutputLinear(nn.Linear):
+    """The last layer of a Q-network: it runs in its own dtype (float32 in a bf16 compute copy,
+    see `dqfd.precision`), so Q-values are not rounded to bfloat16's 8 significant bits."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return nn.functional.linear(x.to(self.weight.dtype), self.weight, self.bias)
+
+
 class DuelingHead(nn.Module):
     """Q(s, a) = V(s) + A(s, a) - mean_a A(s, a) from a feature vector (Wang et al. 2016)."""
 
@@ -13,10 +21,10 @@ class DuelingHead(nn.Module):
         super().__init__()
         self.dueling = dueling
         self.advantage = nn.Sequential(
-            nn.Linear(in_features, hidden), nn.ReLU(), nn.Linear(hidden, n_actions)
+            nn.Linear(in_features, hidden), nn.ReLU(), OutputLinear(hidden, n_actions)
         )
         self.value = (
-            nn.Sequential(nn.Linear(in_features, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+            nn.Sequential(nn.Linear(in_features, hidden), nn.ReLU(), OutputLinear(hidden, 1))
             if dueling
             else None
         )
@@ -31,12 +39,15 @@ class DuelingHead(nn.Module):
 class AtariQNetwork(nn.Module):
     """Nature DQN torso (Mnih et al. 2015) with a dueling head, for (B, stack, 84, 84) input.
 
-    uint8 input is scaled to [0, 1] here; float input is taken as already scaled, so a
-    caller that converts a whole batch block once can pass float slices.
+    uint8 input is converted to the network's dtype and divided by `input_divisor` (255: frames
+    in [0, 1]; a bf16 compute copy folds the division into the first convolution's weights and
+    sets it to 1, so it takes pixel values); float input is taken as already prepared that way
+    (`prepare_input`), so a caller that converts a whole batch block once can pass slices.
     """
 
     def __init__(self, in_channels: int, n_actions: int, dueling: bool = True):
         super().__init__()
+        self.input_divisor = 255.0
         self.torso = nn.Sequential(
             nn.Conv2d(in_channels, 32, 8, stride=4),
             nn.ReLU(),
@@ -49,7 +60,8 @@ class AtariQNetwork(nn.Module):
         self.head = DuelingHead(64 * 7 * 7, 512, n_actions, dueling)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.head(self.torso(prepare_input(x)))
+        x = prepare_input(x, self.torso[0].weight.dtype, self.input_divisor)
+        return self.head(self.torso(x))
 
 
 class VectorQNetwork(nn.Module):
@@ -68,14 +80,18 @@ class VectorQNetwork(nn.Module):
         self.head = DuelingHead(width, hidden, n_actions, dueling)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.head(self.torso(x.float()))
+        return self.head(self.torso(x.to(self.head.advantage[0].weight.dtype)))
 
 
-def prepare_input(x: torch.Tensor) -> torch.Tensor:
-    """uint8 frames -> float in [0, 1]; float tensors pass through."""
+def prepare_input(
+    x: torch.Tensor, dtype: torch.dtype = torch.float32, divisor: float = 255.0
+) -> torch.Tensor:
+    """uint8 frames -> `dtype` pixel values / `divisor` ([0, 1] by default); float tensors are
+    taken as already prepared and only cast to `dtype`."""
     if x.dtype == torch.uint8:
-        return x.float().div_(255.0)
-    return x
+        x = x.to(dtype)
+        return x if divisor == 1.0 else x.div_(divisor)
+    return x.to(dtype)
 
 
 def build_network(
@@ -93,3 +109,4 @@ def build_network(
     if len(obs_shape) == 1:
         return VectorQNetwork(obs_shape[0], n_actions, mlp_hidden, mlp_layers, dueling)
     raise ValueError(f"no network for observations of shape {obs_shape}")
+

@@ -28,11 +28,13 @@ import torch
 from datasets.env import EnvSettings, log_reward, make_env, resolve_game, settings_for
 from dqfd.agent import Agent, FrameStack, state_shape
 from dqfd.config import Config
+from dqfd.precision import resolve_precision
 from dqfd.runlog import ProgressDisplay, RunDir
 
 CHECKPOINT_FORMAT = "dqfd-checkpoint"
 CHECKPOINT_VERSION = 1
 LOSS_PARTS = ("total", "dq", "nstep", "supervised", "l2")
+BATCH_PARTS = ("total", "dq", "nstep", "supervised")  # summed over a log window, as tensors
 # Config fields a resume may change: they extend the schedule or change only speed and logging.
 RESUME_CHANGES = ("steps", "replay_threads", "log_every", "checkpoint_every")
 
@@ -173,8 +175,9 @@ class Trainer:
         w["demo"] += int(np.count_nonzero(batch.is_demo))
         w["samples"] += len(batch.actions)
         w["td"] += float(td.mean())
-        for k in LOSS_PARTS:
-            w[k] += parts.get(k, 0.0)
+        for k in BATCH_PARTS:  # tensors: read once per log row, not every update
+            if k in parts:
+                w[k] = w[k] + parts[k]
         if self.updates % cfg.log_every == 0:
             self.log_row()
         if cfg.checkpoint_every and self.updates % cfg.checkpoint_every == 0:
@@ -187,13 +190,17 @@ class Trainer:
         dt = max(now - self._t_window, 1e-9)
         demo_share = w["demo"] / max(w["samples"], 1)
         demo_fraction = self.replay.demo_fraction() if len(self.replay) else float("nan")
+        losses = {k: float(w[k]) / n for k in BATCH_PARTS}
+        if self.cfg.lambda_l2 > 0:  # J_L2 as it is now; the total adds it to the batch loss
+            losses["l2"] = self.agent.l2_norm()
+            losses["total"] += self.cfg.lambda_l2 * losses["l2"]
         row = {
             "phase": self.phase,
             "update": self.updates,
             "step": self.steps,
             "episode": self.episodes,
             "beta": self.beta(),
-            **{f"loss_{k}": w[k] / n for k in LOSS_PARTS},
+            **{f"loss_{k}": losses.get(k, 0.0) for k in LOSS_PARTS},
             "td_mean": w["td"] / n,
             "demo_share": demo_share,
             "demo_fraction": demo_fraction,
@@ -204,7 +211,7 @@ class Trainer:
         }
         self.run.log_metrics(row)
         self.last_losses = "loss " + " ".join(
-            f"{k}={row['loss_' + k]:.3g}" for k in LOSS_PARTS if w[k]
+            f"{k}={row['loss_' + k]:.3g}" for k in LOSS_PARTS if losses.get(k)
         )
         self.window = self._empty_window()
         self._t_window = now
@@ -293,7 +300,7 @@ class Trainer:
             "ep_seed": self.ep_seed,
             "ep_actions": list(self.ep_actions),
             "ep_return": self.ep_return,
-            "window": dict(self.window),
+            "window": {k: v if isinstance(v, int) else float(v) for k, v in self.window.items()},
             "beta_start": list(self.beta_start),
         }
 
@@ -455,11 +462,16 @@ def train(
         settings, episodes = settings_for(cfg.game), []
     if cfg.pretrain_updates > 0 and not episodes:
         raise ValueError("pre-training needs demos: give --demos or --pretrain-updates 0")
+    # `auto` is decided once, here, and the run keeps what it chose (a resume reuses it)
+    chosen, why = resolve_precision(cfg.precision, torch.device(device))
+    requested, cfg = cfg.precision, cfg.replace(precision=chosen)
     display = ProgressDisplay(progress)
-    display.print(_describe(cfg, settings, preset, demos))
+    display.print(_describe(cfg, settings, preset, demos, why))
     trainer = Trainer(cfg, run, settings, episodes, torch.device(device), display)
     trainer.hook = hook
-    run.write_config(_meta(cfg, settings, None if demos is None else str(demos), preset))
+    meta = _meta(cfg, settings, None if demos is None else str(demos), preset)
+    meta["precision"] = {"requested": requested, "chosen": chosen, "why": why}
+    run.write_config(meta)
     run.open_logs()
     return _run(trainer, f"{preset} on {settings.display_name}")
 
@@ -526,7 +538,10 @@ def resume(
     return _run(trainer, f"{meta.get('preset', 'custom')} on {settings.display_name}")
 
 
-def _describe(cfg: Config, settings: EnvSettings, preset: str, demos: Any) -> str:
+def _describe(cfg: Config, settings: EnvSettings, preset: str, demos: Any, why: str) -> str:
     fields = " ".join(f"{k}={v}" for k, v in cfg.to_dict().items())
     src = f"demos {demos}" if demos is not None else "no demos"
-    return f"dqfd train: preset {preset}, {settings.display_name}, {src}\nconfig: {fields}"
+    return (
+        f"dqfd train: preset {preset}, {settings.display_name}, {src}\n"
+        f"precision: {cfg.precision} ({why})\nconfig: {fields}"
+    )

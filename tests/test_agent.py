@@ -28,7 +28,7 @@ def hand_batch(b: int = 8, d: int = 4, seed: int = 0, weights=None) -> SimpleNam
 
 
 def agent(**kw) -> Agent:
-    return Agent(Config().replace(lr=1e-2, **kw), (4,), 2)
+    return Agent(Config().replace(lr=1e-2, **{"precision": "fp32", **kw}), (4,), 2)
 
 
 def same(a: torch.nn.Module, b: torch.nn.Module) -> bool:
@@ -81,7 +81,7 @@ def test_zero_importance_weights_leave_network_unchanged():
 def test_imitation_config_skips_td_and_returns_zero_priorities():
     ag = agent(lambda_dq=0.0, lambda_nstep=0.0, supervised="cross_entropy")
     td, parts = ag.update(hand_batch())
-    assert td.tolist() == [0.0] * 8 and set(parts) == {"supervised", "l2", "total"}
+    assert td.tolist() == [0.0] * 8 and set(parts) == {"supervised", "total"}
 
 
 def test_frame_stack_repeats_reset_frame():
@@ -117,40 +117,27 @@ def test_state_dict_round_trip_continues_identically():
     assert a.act(np.zeros(4, np.float32), 1.0) == b.act(np.zeros(4, np.float32), 1.0)
 
 
-def test_learner_l2_gradient_equals_explicit_term():
-    """The learner's fused L2 gradient is that of lambda_l2 * ||theta||^2 through autograd."""
+def test_l2_term_reaches_adam_as_its_exact_gradient():
+    """Adam's weight_decay = 2 * l3 adds exactly the gradient of l3 * ||theta||^2: Adam's first
+    moment after one step is (1 - beta1) times autograd's gradient of the loss with the term."""
     from dqfd.loss import dqfd_loss
 
     ag = agent(lambda_l2=0.05)
     b = hand_batch(seed=3)
-    out = ag.backward(b)
-    fused = [p.grad.clone() for p in ag.online.parameters()]
-    ref = dqfd_loss(ag.loss_inputs(b), ag.cfg, list(ag.online.parameters()))
-    ag.optimizer.zero_grad()
-    ref.loss.backward()
-    for g, p in zip(fused, ag.online.parameters(), strict=True):
-        torch.testing.assert_close(g, p.grad, rtol=1e-5, atol=1e-7)
-    assert out.parts["total"].item() == pytest.approx(ref.loss.item(), rel=1e-5)
-    # and it is really there: without it the bias gradients differ by 2 * 0.05 * theta
+    params = list(ag.online.parameters())
+    theta = [p.detach().clone() for p in params]
+    ref = dqfd_loss(ag.loss_inputs(b), ag.cfg, params)  # the L2 term inside the graph
+    grads = torch.autograd.grad(ref.loss, params)
+    ag.update(b)
+    beta1 = ag.optimizer.defaults["betas"][0]
+    moments = [ag.optimizer.state[p]["exp_avg"] / (1 - beta1) for p in params]
+    for m, g in zip(moments, grads, strict=True):
+        torch.testing.assert_close(m, g, rtol=1e-4, atol=1e-7)
+    # and it is really there: without it the moments are those of the loss alone
     ag0 = agent(lambda_l2=0.0)
-    ag0.load_state_dict(ag.state_dict())
-    ag0.backward(b)
-    bias = [n for n, _ in ag.online.named_parameters() if n.endswith("bias")][0]
-    p = dict(ag.online.named_parameters())[bias]
-    p0 = dict(ag0.online.named_parameters())[bias]
-    torch.testing.assert_close(p.grad - p0.grad, 0.1 * p.detach(), rtol=1e-4, atol=1e-7)
-
-
-def test_bf16_autocast_update_close_to_fp32():
-    cfg = Config().replace(lr=1e-3)
-    a = Agent(cfg, (4, 84, 84), 6)
-    b = Agent(cfg.replace(bf16=True), (4, 84, 84), 6)
-    rng = np.random.default_rng(0)
-    frames = lambda: rng.integers(0, 256, (4, 4, 84, 84), dtype=np.uint8)  # noqa: E731
-    batch = hand_batch(b=4)
-    batch.obs, batch.next_obs, batch.n_next_obs = frames(), frames(), frames()
-    batch.actions = np.array([0, 5, 2, 1])
-    td_a, pa = a.update(batch)
-    td_b, pb = b.update(batch)
-    assert pb["total"] == pytest.approx(pa["total"], rel=0.05)
-    np.testing.assert_allclose(td_b, td_a, rtol=0.1, atol=0.02)
+    ag0.update(b)
+    for m, p, t in zip(moments, ag0.online.parameters(), theta, strict=True):
+        m0 = ag0.optimizer.state[p]["exp_avg"] / (1 - beta1)
+        torch.testing.assert_close(m - m0, 0.1 * t, rtol=1e-4, atol=1e-7)
+    now = sum(float((p.detach() ** 2).sum()) for p in params)  # by hand, after the step
+    assert ag.l2_norm() == pytest.approx(now, rel=1e-5)

@@ -53,8 +53,9 @@ def interrupt_when(cond):
     return hook
 
 
-def test_interrupted_and_resumed_equals_uninterrupted(cartpole_demos, tmp_path):
-    cfg = preset("dqfd", **TINY)
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_interrupted_and_resumed_equals_uninterrupted(precision, cartpole_demos, tmp_path):
+    cfg = preset("dqfd", precision=precision, **TINY)
     full = train(cfg, tmp_path / "full", cartpole_demos, progress=False)
     assert (full.updates, full.steps, full.interrupted) == (40 + 120, 120, False)
 
@@ -150,7 +151,9 @@ def test_run_directory_contents(cartpole_demos, tmp_path):
     assert (run / "curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert any(p.name.startswith("events.out.tfevents") for p in (run / "tb").iterdir())
     meta = json.loads((run / "config.json").read_text())
-    assert Config.from_dict(meta["config"]) == cfg and meta["preset"] == "dqfd"
+    chosen = meta["precision"]["chosen"]  # `auto` is saved as what it chose
+    assert Config.from_dict(meta["config"]) == cfg.replace(precision=chosen)
+    assert meta["preset"] == "dqfd" and meta["precision"]["requested"] == "auto"
     m = rows(run / "metrics.csv")
     assert [int(x["update"]) for x in m] == list(range(10, 161, 10))
     assert {x["phase"] for x in m[:4]} == {"pretrain"} and m[4]["phase"] == "interact"
