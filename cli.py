@@ -480,9 +480,11 @@ def train(
             raise click.ClickException(f"--out {out} and --resume {resume_dir} name different runs")
         meta = RunDir(resume_dir, resume=True).read_config()
         if overrides.get("precision") == "auto":
+            from datasets.env import EnvSettings
             from dqfd.precision import resolve_precision
 
-            overrides["precision"] = resolve_precision("auto", dev)[0]
+            frames = EnvSettings.from_json(meta["settings"]).kind == "atari"
+            overrides["precision"] = resolve_precision("auto", dev, frames)[0]
         conflicts = _resume_conflicts(meta, preset, demos, overrides)
         if conflicts:
             raise click.ClickException(f"--resume {resume_dir}: {conflicts[0]}")

@@ -13,6 +13,8 @@ double DQN, margin, L2, target schedule, per-sample weights and TD errors back t
   fp32            `--precision fp32` now (fused Adam)
   bf16            `--precision bf16` (and `auto` on CPUs with AMX/AVX512-BF16): bf16 copies of
                   the weights for the passes, float32 master weights, fused Adam
+  bf16 joint forward  the same with one online forward over [s; s'; s_n] with gradients (the
+                  next-state rows detached) instead of two calls: an alternative, not shipped
 
 and the bare variants are the same network work with a trivial loss, nothing else:
 
@@ -91,9 +93,24 @@ def make_batch(batch_size: int) -> tuple[object, str]:
 class AutocastAgent(Agent):
     """The fp32 learner with its forward passes under bf16 autocast (the old `--bf16`)."""
 
-    def loss_inputs(self, batch: object) -> object:
+    def forward_passes(self, batch: object) -> dict[str, torch.Tensor]:
         with torch.autocast(self.device.type, dtype=torch.bfloat16):
-            return super().loss_inputs(batch)
+            return super().forward_passes(batch)
+
+
+class JointForwardAgent(Agent):
+    """The learner with one online forward over [s; s'; s_n] (the next-state rows detached)
+    in place of a forward on s with gradients and one on [s'; s_n] without."""
+
+    def forward_passes(self, batch: object) -> dict[str, torch.Tensor]:
+        b = len(batch.actions)
+        states = self._states([batch.obs, batch.next_obs, batch.n_next_obs])
+        q_all = self.work(states).float()
+        with torch.no_grad():
+            q_tg = self.work_target(states[b:]).float()
+        nxt = q_all[b:].detach()
+        return {"q": q_all[:b], "next_online": nxt[:b], "next_target": q_tg[:b],
+                "n_next_online": nxt[b:], "n_next_target": q_tg[b:]}  # fmt: skip
 
 
 def as_filed(agent: Agent) -> Agent:
@@ -152,6 +169,7 @@ def main() -> None:
         "fp32 autocast": as_filed(agent("fp32", AutocastAgent)).update,
         "fp32": agent("fp32").update,
         "bf16": agent("bf16").update,
+        "bf16 joint forward": agent("bf16", JointForwardAgent).update,
         "bare-4 fp32": Bare(fp32_bare_agent, torch.float32, True),
         "bare-4 bf16": Bare(fp32_bare_agent, torch.bfloat16, True),
         "passes bf16": Bare(fp32_bare_agent, torch.bfloat16, False),

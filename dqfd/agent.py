@@ -85,7 +85,9 @@ class Agent:
         self.n_actions = int(n_actions)
         self.state_shape = tuple(state_shape)
         self.frames = len(self.state_shape) == 3
-        self.precision, self.precision_reason = resolve_precision(cfg.precision, self.device)
+        self.precision, self.precision_reason = resolve_precision(
+            cfg.precision, self.device, self.frames
+        )
         self.dtype = torch.bfloat16 if self.precision == "bf16" else torch.float32
         torch.manual_seed(cfg.seed)
         self.online = build_network(
@@ -126,29 +128,31 @@ class Agent:
         t = prepare_input(t, self.dtype, self.input_divisor)
         return t.contiguous(memory_format=self.memory_format)
 
-    def loss_inputs(self, batch: Any) -> LossInputs:
-        """Forward passes for one minibatch: Q(s) with gradients, next-state values without."""
+    def forward_passes(self, batch: Any) -> dict[str, torch.Tensor | None]:
+        """Q(s) with gradients, and the next states' online and target values without, all
+        float32: the `q` and `*_online` / `*_target` fields of `LossInputs`."""
         b = len(batch.actions)
+        if not self.needs_td:
+            q = self.work(self._states([batch.obs])).float()
+            return {"q": q, "next_online": None, "next_target": None,
+                    "n_next_online": None, "n_next_target": None}  # fmt: skip
+        states = self._states([batch.obs, batch.next_obs, batch.n_next_obs])
+        q = self.work(states[:b]).float()
+        with torch.no_grad():
+            nxt = states[b:]
+            q_on = self.work(nxt).float()
+            q_tg = self.work_target(nxt).float()
+        return {"q": q, "next_online": q_on[:b], "next_target": q_tg[:b],
+                "n_next_online": q_on[b:], "n_next_target": q_tg[b:]}  # fmt: skip
+
+    def loss_inputs(self, batch: Any) -> LossInputs:
+        """The forward passes and the minibatch's columns as tensors on the device."""
         dev = self.device
 
         def col(a: np.ndarray, dtype: torch.dtype) -> torch.Tensor:
             return torch.as_tensor(a, dtype=dtype).to(dev, non_blocking=True)
 
-        # Q-values come out in float32 in either precision
-        if self.needs_td:
-            states = self._states([batch.obs, batch.next_obs, batch.n_next_obs])
-            q = self.work(states[:b]).float()
-            with torch.no_grad():
-                nxt = states[b:]
-                q_on = self.work(nxt).float()
-                q_tg = self.work_target(nxt).float()
-            next_online, n_next_online = q_on[:b], q_on[b:]
-            next_target, n_next_target = q_tg[:b], q_tg[b:]
-        else:
-            q = self.work(self._states([batch.obs])).float()
-            next_online = n_next_online = next_target = n_next_target = None
         return LossInputs(
-            q=q,
             actions=col(batch.actions, torch.int64),
             rewards=col(batch.rewards, torch.float32),
             discounts=col(batch.discounts, torch.float32),
@@ -156,10 +160,7 @@ class Agent:
             n_discounts=col(batch.n_discounts, torch.float32),
             is_demo=col(batch.is_demo, torch.bool),
             weights=col(batch.weights, torch.float32),
-            next_online=next_online,
-            next_target=next_target,
-            n_next_online=n_next_online,
-            n_next_target=n_next_target,
+            **self.forward_passes(batch),
         )
 
     def backward(self, batch: Any) -> LossOutput:

@@ -53,7 +53,7 @@ def load_network(
     except RuntimeError as e:
         raise ValueError(f"{p}: weights do not fit the network: {str(e).splitlines()[0]}") from None
     net.to(device).eval()
-    chosen, _ = resolve_precision(precision or cfg.precision, torch.device(device))
+    chosen, _ = resolve_precision(precision or cfg.precision, torch.device(device), len(shape) == 3)
     if chosen == "bf16":
         net = ComputeCopy(net).net.eval()
     return net, cfg, settings

@@ -41,14 +41,19 @@ def bf16_support(device: torch.device) -> tuple[bool, str]:
     return False, "this CPU has neither AMX nor AVX512-BF16 (bf16 would be emulated, slower)"
 
 
-def resolve_precision(name: str, device: torch.device) -> tuple[str, str]:
-    """`auto|fp32|bf16` -> (`fp32` or `bf16`, why): `auto` is bf16 where `device` has bf16
-    matrix support, else fp32."""
+def resolve_precision(name: str, device: torch.device, frames: bool = True) -> tuple[str, str]:
+    """`auto|fp32|bf16` -> (`fp32` or `bf16`, why). `auto` is bf16 for the convolutional
+    network of frame observations where `device` has bf16 matrix support, else fp32; the small
+    MLP of vector observations stays fp32 (on the CPU bf16 makes its update about 1.3x slower:
+    its time goes to per-layer overheads, not to matrix products)."""
     if name not in PRECISION_CHOICES:
         raise ValueError(f"unknown precision {name!r}; choose {', '.join(PRECISION_CHOICES)}")
     if name != "auto":
         return name, f"--precision {name}"
-    ok, why = bf16_support(torch.device(device))
+    device = torch.device(device)
+    ok, why = bf16_support(device)
+    if ok and not frames and device.type == "cpu":
+        return "fp32", f"auto: {why}, but the vector-observation MLP is faster in fp32"
     return ("bf16" if ok else "fp32"), f"auto: {why}"
 
 

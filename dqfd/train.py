@@ -463,7 +463,7 @@ def train(
     if cfg.pretrain_updates > 0 and not episodes:
         raise ValueError("pre-training needs demos: give --demos or --pretrain-updates 0")
     # `auto` is decided once, here, and the run keeps what it chose (a resume reuses it)
-    chosen, why = resolve_precision(cfg.precision, torch.device(device))
+    chosen, why = resolve_precision(cfg.precision, torch.device(device), settings.kind == "atari")
     requested, cfg = cfg.precision, cfg.replace(precision=chosen)
     display = ProgressDisplay(progress)
     display.print(_describe(cfg, settings, preset, demos, why))

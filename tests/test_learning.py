@@ -40,9 +40,11 @@ def agreement(run: Path, demos: Path) -> float:
     return float((greedy == acts).mean())
 
 
-def test_pretraining_imitates_and_supervised_loss_matters(demos, tmp_path):
-    train(preset("dqfd", **PRETRAIN), tmp_path / "dqfd", demos, progress=False)
-    train(preset("dqfd-no-supervised", **PRETRAIN), tmp_path / "nosup", demos, progress=False)
+@pytest.mark.parametrize("precision", ["auto", "bf16"])  # auto is fp32 for this MLP
+def test_pretraining_imitates_and_supervised_loss_matters(precision, demos, tmp_path):
+    cfg = dict(PRETRAIN, precision=precision)
+    train(preset("dqfd", **cfg), tmp_path / "dqfd", demos, progress=False)
+    train(preset("dqfd-no-supervised", **cfg), tmp_path / "nosup", demos, progress=False)
     full = evaluate(tmp_path / "dqfd", episodes=8, eps=0.0)
     nosup = evaluate(tmp_path / "nosup", episodes=8, eps=0.0)
     # demonstrator: 500 every episode; random play: about 22

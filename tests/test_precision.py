@@ -37,6 +37,9 @@ def test_auto_is_bf16_only_where_the_cpu_has_bf16_units(monkeypatch):
     monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: True)
     assert resolve_precision("auto", CPU) == ("bf16", "auto: this CPU has AVX512-BF16")
     assert bf16_support(CPU) == (True, "this CPU has AVX512-BF16")
+    chosen, why = resolve_precision("auto", CPU, frames=False)  # the MLP of vector envs
+    assert chosen == "fp32" and "MLP is faster in fp32" in why
+    assert resolve_precision("bf16", CPU, frames=False)[0] == "bf16"
     with pytest.raises(ValueError, match="precision must be one of auto, fp32, bf16"):
         Config(precision="half")
     # configs written before the field existed
@@ -249,8 +252,8 @@ def test_cli_precision_flag_alias_header_and_resume_refusal(tmp_path):
     auto = tmp_path / "auto"
     res = runner.invoke(main, [*args[:4], str(auto), *args[5:]])
     assert res.exit_code == 0, res.output
-    chosen, why = resolve_precision("auto", CPU)
-    assert f"precision: {chosen} ({why})" in res.output
+    chosen, why = resolve_precision("auto", CPU, frames=False)
+    assert f"precision: {chosen} (auto: " in res.output  # the header; `why` may wrap
     meta = json.loads((auto / "config.json").read_text())
     assert meta["precision"] == {"requested": "auto", "chosen": chosen, "why": why}
     assert meta["config"]["precision"] == chosen
