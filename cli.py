@@ -283,11 +283,16 @@ def _load_checkpoint_policy(path: str, settings: Any) -> Any:
 @click.option(
     "--speed",
     type=click.FloatRange(min=0, min_open=True),
-    default=1.0,
-    show_default=True,
-    help="Game speed multiplier (1 = 60 frames/s); stored with each episode.",
+    help="Game speed multiplier, stored with each episode. 1 is a game's own rate (Atari: real "
+    "time, 60 frames/s = 15 steps/s). Default: 1, but classic control is slowed so that a "
+    "person can react: CartPole-v1 0.2 (10 steps/s), Acrobot-v1 1/3 (5), MountainCar-v0 1 "
+    "(30), LunarLander-v3 0.5 (25); the reasons are listed below.",
 )
-@click.option("--zoom", type=click.IntRange(min=1), default=4, show_default=True)
+@click.option(
+    "--zoom",
+    type=click.IntRange(min=1),
+    help="Window scale. Default: the largest that fits the screen (the window can be resized).",
+)
 @click.option("--seed", type=int, help="Reset seed of the first episode (then +1 each).")
 @click.option("--rgb/--no-rgb", default=False, help="Also store the full-resolution screen.")
 @click.option(
@@ -301,8 +306,8 @@ def record(
     out: str,
     episodes: int | None,
     max_minutes: float,
-    speed: float,
-    zoom: int,
+    speed: float | None,
+    zoom: int | None,
     seed: int | None,
     rgb: bool,
     policy: str | None,
@@ -311,12 +316,19 @@ def record(
     """Record people playing from the keyboard, or a policy with --policy."""
     import secrets
 
+    if headless and policy is None:
+        raise click.UsageError("--headless needs --policy (nobody can play without a window)")
+    if not headless:
+        from recorder.display import NoDisplayError, open_video
+
+        try:
+            open_video()  # first: with no screen, say so before anything is loaded
+        except NoDisplayError as e:
+            raise click.ClickException(str(e)) from None
+
     from gymnasium import error as gym_error
 
     from datasets.env import FRAMES_PER_SECOND, make_env, settings_for
-
-    if headless and policy is None:
-        raise click.UsageError("--headless needs --policy (nobody can play without a window)")
     frames = int(round(max_minutes * 60 * FRAMES_PER_SECOND))
     settings = settings_for(game, max_episode_frames=frames)
     if settings.kind == "gym":

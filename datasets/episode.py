@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from datasets.env import EnvSettings, make_env
-from datasets.format import Episode, now_iso
+from datasets.format import PLAYER_END_REASONS, Episode, now_iso
 
 # A policy maps (observation, info) to an action id.
 Policy = Callable[[np.ndarray, dict[str, Any]], int]
@@ -70,7 +70,7 @@ class EpisodeBuilder:
         if not self.actions:
             raise ValueError("an episode needs at least one step")
         truncations = list(self.truncations)
-        if end_reason == "player" and not self.terminations[-1]:
+        if end_reason in PLAYER_END_REASONS and not self.terminations[-1]:
             truncations[-1] = True
         return Episode(
             observations=np.stack(self.obs),

@@ -26,7 +26,10 @@ ATARI_OBS_DTYPE = np.dtype(np.uint8)
 VECTOR_OBS_DTYPE = np.dtype(np.float32)
 RGB_DTYPE = np.dtype(np.uint8)
 
-END_REASONS = ("game_over", "time_limit", "player")
+# "player": the player or a step cap stopped it (importers, and recordings before the two
+# below); "player_save": Enter in the recorder; "player_quit": Esc or closing its window.
+END_REASONS = ("game_over", "time_limit", "player", "player_save", "player_quit")
+PLAYER_END_REASONS = END_REASONS[2:]
 SOURCE_PREFIXES = ("human-keyboard", "policy:", "import:")
 
 # Chunking and compression: gzip level 1 on chunks of 32 grey frames / 8 RGB screens.

@@ -1,8 +1,15 @@
-"""The recorder's pygame window: the game scaled up, a HUD bar, a start screen, a pause screen."""
+"""The recorder's pygame window: the game scaled to fit the screen, a HUD bar, text screens.
+
+`open_video()` starts pygame's video and refuses SDL's windowless fallbacks, so a missing
+display is one clear error instead of an invisible window. `fit_zoom` picks the largest zoom
+whose window fits the screen. The window can be resized; the game keeps its aspect ratio.
+"""
 
 from __future__ import annotations
 
 import os
+import sys
+import tempfile
 from dataclasses import dataclass
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
@@ -10,51 +17,158 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import numpy as np  # noqa: E402
 import pygame  # noqa: E402
 
-HUD_HEIGHT = 28
+HUD_ROW = 24  # one line of HUD text
+HUD_HEIGHT = 2 * HUD_ROW  # status line and message line
+HUD_FONT_PX, TITLE_FONT_PX, MIN_FONT_PX = 22, 36, 12
+# Left free on the screen for a window's title bar and a desktop panel.
+SCREEN_MARGIN = (20, 80)
+NO_WINDOW_DRIVERS = ("offscreen", "dummy")
 BACKGROUND = (0, 0, 0)
 TEXT = (230, 230, 230)
 DIM = (150, 150, 150)
 RED = (230, 30, 30)
+AMBER = (240, 180, 40)
+
+
+class NoDisplayError(RuntimeError):
+    """There is no screen to open the game window on."""
+
+
+def open_video() -> str:
+    """Start pygame's video and return its driver; NoDisplayError when it has no window.
+
+    Without a display SDL quietly falls back to its `offscreen` driver (and libwayland prints
+    a line about XDG_RUNTIME_DIR while SDL looks for one): that output is held back and the
+    fallback refused. A driver named in SDL_VIDEODRIVER is taken as asked for, so
+    `SDL_VIDEODRIVER=dummy` still runs the loop without a window (the tests do).
+    """
+    with tempfile.TemporaryFile() as held:
+        saved = os.dup(2)
+        sys.stderr.flush()
+        os.dup2(held.fileno(), 2)
+        try:
+            pygame.display.init()
+            driver = pygame.display.get_driver()
+        except pygame.error as e:
+            driver, failed = "", str(e)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        asked = os.environ.get("SDL_VIDEODRIVER", "")
+        if driver and (driver not in NO_WINDOW_DRIVERS or driver in asked.split(",")):
+            held.seek(0)
+            sys.stderr.write(held.read().decode(errors="replace"))  # a real window's warnings
+            return driver
+    if driver:
+        pygame.display.quit()
+        display = os.environ.get("DISPLAY")
+        why = f"DISPLAY={display} cannot be opened" if display else "DISPLAY is not set"
+        raise NoDisplayError(
+            f"no display for the game window ({why}; SDL would fall back to its {driver} "
+            "driver and show nothing): play where there is a screen (ssh -X for a remote "
+            "machine), or record a policy without a window: --policy ... --headless"
+        )
+    raise NoDisplayError(f"cannot open the game window ({failed})")
+
+
+def fit_zoom(frame_shape: tuple[int, int], screen_size: tuple[int, int]) -> float:
+    """The largest zoom whose window (HUD included) fits `screen_size` less SCREEN_MARGIN.
+
+    A whole number (sharp pixels) when at least 1 fits; frames larger than the screen get
+    the fraction that fits.
+    """
+    h, w = frame_shape
+    room_w = screen_size[0] - SCREEN_MARGIN[0]
+    room_h = screen_size[1] - SCREEN_MARGIN[1] - HUD_HEIGHT
+    best = min(room_w / w, room_h / h)
+    return float(max(1, int(best))) if best >= 1 else max(best, 0.1)
 
 
 @dataclass
 class Hud:
-    """What the HUD bar shows."""
+    """What the HUD bar shows. `episode` is the episode's index in the file."""
 
     game: str
     episode: int = 0
     score: float = 0.0
     step: int = 0
     speed: float = 1.0
+    rate: float = 0.0  # steps per second at this speed (0: not shown)
+    lives: int | None = None  # None for games without lives
+    action: str = ""
     recording: bool = True
     message: str = ""
 
     def text(self) -> str:
-        line = (
-            f"{self.game}  ep {self.episode}  score {self.score:g}  step {self.step}  "
-            f"speed {self.speed:g}x"
-        )
-        return f"{line}   {self.message}" if self.message else line
+        """The status line (the message goes on the line below)."""
+        parts = [self.game, f"ep {self.episode}", f"score {self.score:g}"]
+        if self.lives is not None:
+            parts.append(f"lives {self.lives}")
+        parts.append(f"step {self.step}")
+        if self.action:
+            parts.append(self.action)
+        rate = f" ({self.rate:.3g} steps/s)" if self.rate else ""
+        parts.append(f"speed {self.speed:.3g}x{rate}")
+        return "  ".join(parts)
+
+
+class Fonts:
+    """pygame fonts by pixel size, and text fitted to a width by shrinking, then wrapping."""
+
+    def __init__(self) -> None:
+        pygame.font.init()
+        self._fonts: dict[int, pygame.font.Font] = {}
+
+    def get(self, px: int) -> pygame.font.Font:
+        if px not in self._fonts:
+            self._fonts[px] = pygame.font.Font(None, px)
+        return self._fonts[px]
+
+    def fit(self, text: str, width: int, px: int = HUD_FONT_PX) -> tuple[pygame.font.Font, list]:
+        """(font, lines): the largest size down to MIN_FONT_PX at which `text` fits `width`
+        on one line; below that, `text` wrapped into lines at MIN_FONT_PX."""
+        for size in range(px, MIN_FONT_PX - 1, -1):
+            if self.get(size).size(text)[0] <= width:
+                return self.get(size), [text]
+        font, lines, line = self.get(MIN_FONT_PX), [], ""
+        for word in text.split(" "):
+            candidate = f"{line} {word}" if line else word
+            if line and font.size(candidate)[0] > width:
+                lines.append(line)
+                line = word
+            else:
+                line = candidate
+        return font, [*lines, line]
 
 
 class Display:
-    """A resizable window showing RGB frames scaled by `zoom`, with a HUD bar on top."""
+    """A resizable window showing RGB frames scaled by `zoom` (None: fit the screen), a HUD
+    bar on top. `size` is the window's size at start."""
 
-    def __init__(self, title: str, frame_shape: tuple[int, int], zoom: int = 4):
-        if zoom < 1:
-            raise ValueError(f"zoom must be at least 1, got {zoom}")
-        pygame.display.init()
-        pygame.font.init()
+    def __init__(self, title: str, frame_shape: tuple[int, int], zoom: float | None = None):
+        if zoom is not None and zoom <= 0:
+            raise ValueError(f"zoom must be positive, got {zoom}")
+        open_video()
+        self.fonts = Fonts()
         h, w = frame_shape
-        if max(h, w) > 320:  # gym renders (e.g. 400x600) are already large
-            zoom = 1
+        if zoom is None:
+            zoom = fit_zoom(frame_shape, pygame.display.get_desktop_sizes()[0])
+        self.zoom = zoom
         self.frame_size = (w, h)
-        self.screen = pygame.display.set_mode((w * zoom, h * zoom + HUD_HEIGHT), pygame.RESIZABLE)
+        self.size = (max(1, round(w * zoom)), max(1, round(h * zoom)) + HUD_HEIGHT)
+        self.screen = pygame.display.set_mode(self.size, pygame.RESIZABLE)
         pygame.display.set_caption(title)
-        self.font = pygame.font.Font(None, 24)
-        self.big = pygame.font.Font(None, 36)
-        self._text_cache: tuple[str, pygame.Surface] | None = None
+        self._last: np.ndarray | None = None
+        self._status: tuple[tuple[str, int], list[pygame.Surface]] | None = None
         self._scaled: pygame.Surface | None = None
+
+    def _surface(self) -> pygame.Surface:
+        """The window's surface; a resize replaces it."""
+        screen = pygame.display.get_surface()
+        if screen is not self.screen or self._scaled is None:
+            self.screen = screen
+            self.screen.fill(BACKGROUND)
+        return self.screen
 
     def _game_rect(self) -> pygame.Rect:
         """The largest area under the HUD with the frame's aspect ratio, centred."""
@@ -65,17 +179,44 @@ class Display:
         w, h = max(1, int(fw * scale)), max(1, int(fh * scale))
         return pygame.Rect((sw - w) // 2, HUD_HEIGHT + (avail_h - h) // 2, w, h)
 
+    def _text(
+        self, text: str, width: int, color: tuple[int, int, int], px: int = HUD_FONT_PX
+    ) -> list[pygame.Surface]:
+        font, lines = self.fonts.fit(text, width, px)
+        return [font.render(line, True, color) for line in lines]
+
     def _hud(self, hud: Hud) -> None:
+        width = self.screen.get_width()
         text = hud.text()
-        if self._text_cache is None or self._text_cache[0] != text:
-            self._text_cache = (text, self.font.render(text, True, TEXT))
-        pygame.draw.rect(self.screen, BACKGROUND, (0, 0, self.screen.get_width(), HUD_HEIGHT))
+        key = (text, width)
+        if self._status is None or self._status[0] != key:
+            self._status = (key, self._text(text, max(1, width - 32), TEXT))
+        pygame.draw.rect(self.screen, BACKGROUND, (0, 0, width, HUD_HEIGHT))
         if hud.recording:
-            pygame.draw.circle(self.screen, RED, (14, HUD_HEIGHT // 2), 7)
-        self.screen.blit(self._text_cache[1], (28, 6))
+            pygame.draw.circle(self.screen, RED, (14, HUD_ROW // 2), 7)
+        y = 0
+        for line in self._status[1]:
+            self.screen.blit(line, (28, y + (HUD_ROW - line.get_height()) // 2))
+            y += line.get_height()
+        if hud.message:
+            lines = self._text(hud.message, max(1, width - 16), AMBER)
+            y = max(y, HUD_ROW)
+            rows = sum(line.get_height() for line in lines)
+            if y + rows > HUD_HEIGHT:  # wrapped past the bar: a dark strip over the game
+                pygame.draw.rect(self.screen, BACKGROUND, (0, HUD_HEIGHT, width, y + rows))
+            for line in lines:
+                self.screen.blit(line, (8, y + (HUD_ROW - line.get_height()) // 2))
+                y += line.get_height()
 
     def draw(self, rgb: np.ndarray, hud: Hud) -> None:
         """Show one frame (H x W x 3 uint8) and the HUD."""
+        self._frame(rgb)
+        self._hud(hud)
+        pygame.display.flip()
+
+    def _frame(self, rgb: np.ndarray) -> None:
+        self._surface()
+        self._last = rgb
         rect = self._game_rect()
         frame = pygame.image.frombuffer(np.ascontiguousarray(rgb), self.frame_size, "RGB")
         if self._scaled is None or self._scaled.get_size() != rect.size:
@@ -83,33 +224,39 @@ class Display:
             self.screen.fill(BACKGROUND)
         pygame.transform.scale(frame, rect.size, self._scaled)
         self.screen.blit(self._scaled, rect.topleft)
-        self._hud(hud)
-        pygame.display.flip()
+
+    def _lines(self, title: str, lines: list[str]) -> None:
+        width = max(1, self.screen.get_width() - 32)
+        y = HUD_HEIGHT + 12
+        for surface in self._text(title, width, TEXT, TITLE_FONT_PX):
+            self.screen.blit(surface, (16, y))
+            y += surface.get_height()
+        y += 8
+        for line in lines:
+            for surface in self._text(line, width, DIM if line.startswith("  ") else TEXT):
+                self.screen.blit(surface, (16, y))
+                y += surface.get_height()
 
     def text_screen(self, title: str, lines: list[str], hud: Hud | None = None) -> None:
-        """A full-window page of text (start screen, pause screen)."""
-        self.screen.fill(BACKGROUND)
-        y = HUD_HEIGHT + 16
-        self.screen.blit(self.big.render(title, True, TEXT), (16, y))
-        y += 44
-        for line in lines:
-            color = TEXT if not line.startswith("  ") else DIM
-            self.screen.blit(self.font.render(line, True, color), (16, y))
-            y += 22
+        """A full-window page of text (the start screen)."""
+        self._surface().fill(BACKGROUND)
+        self._lines(title, lines)
         if hud is not None:
             self._hud(hud)
         pygame.display.flip()
 
     def overlay(self, title: str, lines: list[str], hud: Hud) -> None:
-        """Darken the last frame and write text over it (the pause screen)."""
+        """The last frame, darkened, with text over it (pause and press-a-key screens).
+
+        Drawn afresh each call, so calling it again (after a resize) changes nothing else."""
+        if self._last is not None:
+            self._frame(self._last)
+        else:
+            self._surface().fill(BACKGROUND)
         shade = pygame.Surface(self.screen.get_size(), pygame.SRCALPHA)
         shade.fill((0, 0, 0, 170))
         self.screen.blit(shade, (0, 0))
-        y = HUD_HEIGHT + 16
-        self.screen.blit(self.big.render(title, True, TEXT), (16, y))
-        for line in lines:
-            y += 22
-            self.screen.blit(self.font.render(line, True, TEXT), (16, y + 22))
+        self._lines(title, lines)
         self._hud(hud)
         pygame.display.flip()
 

@@ -59,14 +59,22 @@ def atari_action(h: int, v: int, fire: int) -> int:
 
 @dataclass(frozen=True)
 class KeyMap:
-    """How a game turns the joystick into an action.
+    """How a person plays a game: joystick -> action, at what speed, and how episodes start.
 
-    `action(joystick, previous_action)` gives the action id; `legend` lines describe it.
+    `action(joystick, previous_action)` gives the action id; `legend` lines describe it and
+    `action_names` name each action id on the HUD. `speed` is the default play speed (a
+    multiple of the game's own rate, see `steps_per_second`) and `why` the reason for it.
+    With `start_keys`, every episode waits on its first frame until one of those keys is
+    pressed, and that key gives the first action: nothing is recorded before it.
     """
 
     game: str
     legend: tuple[str, ...]
     rule: Callable[[Joystick, int], int]
+    action_names: tuple[str, ...] = ATARI_ACTIONS
+    speed: float = 1.0
+    why: str = ""
+    start_keys: frozenset[str] | None = None
 
     def action(self, stick: Joystick, previous: int = 0) -> int:
         return int(self.rule(stick, previous))
@@ -80,6 +88,7 @@ ATARI_KEYS = KeyMap(
         "no key: NOOP",
     ),
     lambda s, prev: atari_action(*s),
+    why="15 steps/s: real time, 60 emulator frames/s with action repeat 4",
 )
 
 
@@ -93,6 +102,14 @@ def _lunar(s: Joystick, prev: int) -> int:
     return {-1: 1, 0: 0, 1: 3}[s[0]]
 
 
+def _three_way(s: Joystick, prev: int) -> int:
+    return s[0] + 1  # left 0, no key 1, right 2
+
+
+# Classic-control games run at their own `render_fps` at speed 1, too fast for a person:
+# each default speed below slows a game until the fastest thing the player must react to
+# takes about a second (4-5 human reaction times of ~0.25 s). The numbers are measured on the
+# environments (tests/test_keys.py checks the first three).
 GYM_KEYS: dict[str, KeyMap] = {
     "CartPole-v1": KeyMap(
         "CartPole-v1",
@@ -100,8 +117,29 @@ GYM_KEYS: dict[str, KeyMap] = {
             "left / A: push left (0)",
             "right / D: push right (1)",
             "no key (or only up, down, space): keep the last push",
+            "each episode starts when you press left or right",
         ),
         _cartpole,
+        action_names=("push left", "push right"),
+        speed=0.2,
+        why="10 steps/s: the pole's lean grows e-fold every 12.6 steps, 0.25 s at its own "
+        "50 steps/s, 1.3 s at 10",
+        start_keys=LEFT_KEYS | RIGHT_KEYS,
+    ),
+    "Acrobot-v1": KeyMap(
+        "Acrobot-v1",
+        (
+            "left / A: torque -1 (0)",
+            "right / D: torque +1 (2)",
+            "no key (or only up, down, space): no torque (1)",
+            "each episode starts when you press a game key",
+        ),
+        _three_way,
+        action_names=("torque -1", "no torque", "torque +1"),
+        speed=1 / 3,
+        why="5 steps/s: a free swing takes 11-13 steps, so the torque flips every ~6 steps, "
+        "0.4 s at its own 15 steps/s, 1.2 s at 5 (its physical time step is 0.2 s)",
+        start_keys=GAME_KEYS,
     ),
     "MountainCar-v0": KeyMap(
         "MountainCar-v0",
@@ -109,8 +147,14 @@ GYM_KEYS: dict[str, KeyMap] = {
             "left / A: accelerate left (0)",
             "right / D: accelerate right (2)",
             "no key (or only up, down, space): coast (1)",
+            "each episode starts when you press a game key",
         ),
-        lambda s, prev: s[0] + 1,
+        _three_way,
+        action_names=("accelerate left", "coast", "accelerate right"),
+        speed=1.0,
+        why="30 steps/s: half a swing across the valley takes 39 steps, 1.3 s at its own "
+        "30 steps/s, so it is not slowed",
+        start_keys=GAME_KEYS,
     ),
     "LunarLander-v3": KeyMap(
         "LunarLander-v3",
@@ -119,8 +163,14 @@ GYM_KEYS: dict[str, KeyMap] = {
             "left / A: left orientation engine (1)",
             "right / D: right orientation engine (3)",
             "no key (or only down / S): do nothing (0)",
+            "each episode starts when you press a game key",
         ),
         _lunar,
+        action_names=("no engine", "left engine", "main engine", "right engine"),
+        speed=0.5,
+        why="25 steps/s: a held side engine tips the lander 30 degrees in 26 steps, 0.5 s at "
+        "its own 50 steps/s, 1 s at 25 (with no engine it crashes after 52-113 steps)",
+        start_keys=GAME_KEYS,
     ),
 }
 
@@ -145,10 +195,30 @@ def key_map_for(settings: EnvSettings) -> KeyMap:
     )
 
 
+def action_label(settings: EnvSettings, action: int) -> str:
+    """The name of an action id for the HUD: "RIGHTFIRE", "push left", or the id."""
+    names = ATARI_ACTIONS if settings.kind == "atari" else GYM_KEYS.get(settings.game)
+    names = names.action_names if isinstance(names, KeyMap) else names
+    return names[action] if names is not None and 0 <= action < len(names) else str(action)
+
+
+def default_speed(settings: EnvSettings) -> float:
+    """The speed a person plays a game at unless --speed says otherwise (1 = the game's rate)."""
+    if settings.kind == "gym" and settings.game in GYM_KEYS:
+        return GYM_KEYS[settings.game].speed
+    return 1.0
+
+
 def help_text() -> str:
-    """The key maps and controls, as shown by `dqfd record --help`."""
+    """The key maps, controls and default speeds, as shown by `dqfd record --help`."""
     lines = ["Atari keys:", *(f"  {x}" for x in ATARI_KEYS.legend)]
     for m in GYM_KEYS.values():
         lines += [f"{m.game} keys:", *(f"  {x}" for x in m.legend)]
     lines += ["Controls:", *(f"  {x}" for x in CONTROLS_LEGEND)]
+    lines += [
+        "Default speeds (speed 1 is a game's own rate; classic control is slowed until what",
+        "the player must react to takes about a second, 4-5 reaction times):",
+        f"  Atari: speed 1, {ATARI_KEYS.why}",
+        *(f"  {m.game}: speed {m.speed:.2g}, {m.why}" for m in GYM_KEYS.values()),
+    ]
     return "\n".join(lines)

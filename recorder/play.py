@@ -3,7 +3,9 @@
 Every emulator frame is drawn through the environment's `on_frame` callback and paced at
 60 x speed frames/s (gym environments: their render fps x speed); keys are read once per
 agent step and the action is held for its `frame_skip` frames. A key tapped and released
-between two steps still counts for the next step. Finished episodes go to a background
+between two steps still counts for the next step. Games whose key map has `start_keys`
+(classic control) wait on each episode's first frame for one of them. Losing the window's
+focus pauses the game until the player resumes it. Finished episodes go to a background
 writer thread, so the window keeps drawing while they are written.
 """
 
@@ -24,19 +26,25 @@ import pygame  # noqa: E402
 from datasets.env import FRAMES_PER_SECOND, EnvSettings, make_env  # noqa: E402
 from datasets.episode import EpisodeBuilder, Policy, end_reason_of  # noqa: E402
 from datasets.format import Episode  # noqa: E402
-from recorder.display import Display, Hud  # noqa: E402
+from recorder.display import Display, Hud, open_video  # noqa: E402
 from recorder.keys import (  # noqa: E402
     CONTROL_KEYS,
     CONTROLS_LEGEND,
     GAME_KEYS,
+    LEFT_KEYS,
+    RIGHT_KEYS,
     SPEEDS,
+    action_label,
+    default_speed,
     joystick,
     key_map_for,
 )
 from recorder.saver import BackgroundWriter  # noqa: E402
 
 HUMAN_SOURCE = "human-keyboard"
-MESSAGE_SECONDS = 3.0
+MESSAGE_SECONDS = 4.0
+# What ends an episode from the keyboard, as stored in `end_reason`.
+END_BY_COMMAND = {"save": "player_save", "quit": "player_quit"}
 
 
 @dataclass
@@ -75,9 +83,11 @@ class KeyboardRecorder:
     `policy`, when given, is a factory called with the recorder's environment (see
     recorder.headless.resolve_policy); the keys then only control pause, save and quit.
 
-    `phase` is "start", "play" or "paused"; `episode` counts saved episodes, `attempt` started
-    ones (from 0); `step` is the current episode's step. `realtime=False` removes the
-    frame-rate cap (tests, benchmarks).
+    `speed` None is the game's default (`recorder.keys.default_speed`; 1 for a policy), `zoom`
+    None the largest that fits the screen. `phase` is "start", "wait" (for a start key),
+    "play" or "paused"; `episode` counts saved episodes, `attempt` started ones (from 0);
+    `step` is the current episode's step. `realtime=False` removes the frame-rate cap
+    (tests, benchmarks).
     """
 
     def __init__(
@@ -86,8 +96,8 @@ class KeyboardRecorder:
         out: str | os.PathLike,
         *,
         episodes: int | None = None,
-        speed: float = 1.0,
-        zoom: int = 4,
+        speed: float | None = None,
+        zoom: float | None = None,
         keep_rgb: bool = False,
         seed: int = 0,
         policy: Callable[[Any], Policy] | None = None,
@@ -97,6 +107,8 @@ class KeyboardRecorder:
         event_hook: EventHook | None = None,
         echo: Callable[[str], None] = print,
     ):
+        if speed is None:
+            speed = default_speed(settings) if policy is None else 1.0
         if speed <= 0:
             raise ValueError(f"speed must be positive, got {speed}")
         if episodes is not None and episodes < 1:
@@ -126,16 +138,21 @@ class KeyboardRecorder:
         self._held: set[str] = set()
         self._tapped: set[str] = set()
         self._speed_log: list[list[float]] = []
+        self._pauses: list[list[Any]] = []
         self._message = ("", 0.0)
+        self._lives: int | None = None
+        self._action = ""
 
     # --- entry point -----------------------------------------------------------------------
     def run(self) -> RecordResult:
         """Play until the episode count is reached or the player quits; returns the result."""
         s = self.settings
+        open_video()  # NoDisplayError before any file is touched
         self.saver = BackgroundWriter(self.out, s, on_written=self._written)
+        self.first_index = self.saver.writer.next_index
         if self.saver.appending:
-            self.result.appended_to = self.saver.writer.next_index
-            self.echo(f"appending to {self.out} ({self.saver.writer.next_index} episodes)")
+            self.result.appended_to = self.first_index
+            self.echo(f"appending to {self.out} ({self.first_index} episodes)")
         self.display: Display | None = None
         try:
             self._open()
@@ -146,12 +163,12 @@ class KeyboardRecorder:
                 while not self.done:
                     self._play_episode()
         finally:
-            if self.saver.pending:
-                self.echo(f"writing {self.saver.pending} episode(s) to {self.out} ...")
             if self.display is not None:
                 self.env.on_frame = None
                 self.display.close()
-            self.saver.close()
+            self.saver.close(
+                on_wait=lambda n: self.echo(f"writing {n} episode(s) to {self.out} ...")
+            )
             if not self.saver.appending and self.saver.written == 0:
                 self.out.unlink(missing_ok=True)  # quit before saving anything: leave no file
         return self.result
@@ -169,6 +186,7 @@ class KeyboardRecorder:
         _, info = self.env.reset(seed=self.seed)  # the first frame, to size the window
         first = info["rgb"] if "rgb" in info else self.env.render()
         self.display = Display(f"dqfd record: {s.display_name}", first.shape[:2], self.zoom)
+        self.steps_per_frame = s.frame_skip if s.kind == "atari" else 1
         self.hud = Hud(s.display_name, speed=self.speed, recording=True)
         self._t_ready, self._cpu_ready = time.perf_counter(), time.thread_time()
         self._next_t = self._t_ready
@@ -194,11 +212,18 @@ class KeyboardRecorder:
     def _say(self, text: str) -> None:
         self._message = (text, time.monotonic() + MESSAGE_SECONDS)
 
+    def rate(self, speed: float | None = None) -> float:
+        """Agent steps per second at `speed` (default: the current speed)."""
+        return self.fps * (self.speed if speed is None else speed) / self.steps_per_frame
+
     def _update_hud(self, builder: EpisodeBuilder | None) -> None:
-        self.hud.episode = self.episode
+        self.hud.episode = self.first_index + self.episode
         self.hud.step = self.step
         self.hud.score = builder.score if builder is not None else 0.0
+        self.hud.lives = self._lives
+        self.hud.action = self._action
         self.hud.speed = self.speed
+        self.hud.rate = self.rate()
         self.hud.recording = self.phase == "play"
         text, until = self._message
         self.hud.message = text if time.monotonic() < until else ""
@@ -222,8 +247,9 @@ class KeyboardRecorder:
                         commands.append(CONTROL_KEYS[name])
                 else:
                     self._held.discard(name)
-            elif event.type == pygame.WINDOWFOCUSLOST:
+            elif event.type in (pygame.WINDOWFOCUSLOST, pygame.WINDOWMINIMIZED):
                 self._held.clear()  # keys released outside the window never send KEYUP
+                commands.append("unfocused")
         return commands
 
     def _change_speed(self, command: str) -> None:
@@ -232,15 +258,22 @@ class KeyboardRecorder:
         if options:
             self.speed = min(options) if faster else max(options)
             self._speed_log.append([self.step, self.speed])
-            self._say(f"speed {self.speed:g}x")
 
     def _start_screen(self) -> bool:
         """Show the key map until Enter or space (True) or Esc / close (False)."""
         lines = ["Keys:", *(f"  {x}" for x in self.key_map.legend)] if self.key_map else []
         lines += ["Controls:", *(f"  {x}" for x in CONTROLS_LEGEND)]
-        lines += ["", f"Recording to {self.out}", "Press Enter or space to start, Esc to quit."]
+        where = f"episode {self.first_index} on" if self.first_index else "a new file"
+        lines += [
+            "",
+            f"Recording to {self.out} ({where}).",
+            "Press Enter or space to start, Esc to quit.",
+        ]
         while True:
-            self.display.text_screen(f"dqfd record: {self.settings.display_name}", lines)
+            speed = f"Speed {self.speed:.3g}x, {self.rate():.3g} steps/s (- / = to change)."
+            self.display.text_screen(
+                f"dqfd record: {self.settings.display_name}", [*lines[:-1], speed, lines[-1]]
+            )
             commands = self._events()
             if "quit" in commands:
                 return False
@@ -254,15 +287,17 @@ class KeyboardRecorder:
                     self._change_speed(c)
             time.sleep(1 / 30)
 
-    def _pause(self, builder: EpisodeBuilder) -> str | None:
-        """Hold the game until P again; returns a control command given while paused."""
+    def _pause(self, builder: EpisodeBuilder, why: str) -> str | None:
+        """Hold the game until P (never focus alone) resumes it; returns a control command
+        given while paused. `why` is "player" (P) or "focus" (the window lost focus)."""
         self.phase = "paused"
-        self._update_hud(builder)
-        self.display.overlay(
-            "PAUSED", ["P: resume", "Backspace: discard", "Enter: save", "Esc: quit"], self.hud
-        )
+        title = "PAUSED: the window lost focus" if why == "focus" else "PAUSED"
+        lines = ["P: resume", "Backspace: discard", "Enter: save", "Esc: quit"]
+        t0 = time.monotonic()
         try:
             while True:
+                self._update_hud(builder)
+                self.display.overlay(title, lines, self.hud)
                 for c in self._events():
                     if c == "pause":
                         return None
@@ -271,11 +306,43 @@ class KeyboardRecorder:
                 if self.realtime:
                     time.sleep(1 / 30)
         finally:
-            self.phase = "play"
-            self._held.clear()
+            self._pauses.append([self.step, round(time.monotonic() - t0, 3), why])
+            self._resume()
+
+    def _resume(self) -> None:
+        """Back to play after a pause or a wait: no stale keys, no race to catch up."""
+        self.phase = "play"
+        self._held.clear()
+        self._tapped.clear()
+        self._next_t = self._t_ready = time.perf_counter()
+        self._cpu_ready = time.thread_time()
+
+    def _wait_for_start_key(self) -> bool:
+        """Hold the episode's first frame until a start key (True) or Esc / close (False).
+
+        The start key stays pressed, so it gives the episode's first action."""
+        self.phase = "wait"
+        keys = self.key_map.start_keys
+        what = "left or right" if keys == LEFT_KEYS | RIGHT_KEYS else "a game key"
+        lines = ["Esc: quit", "- / =: slower / faster"]
+        self._tapped.clear()
+        while True:
+            self._update_hud(None)
+            self.display.overlay(f"Press {what} to start", lines, self.hud)
+            commands = self._events()
+            if "quit" in commands:
+                return False
+            for c in commands:
+                if c in ("faster", "slower"):
+                    self._change_speed(c)
+            if self._tapped & keys:
+                held, tapped = set(self._held), set(self._tapped)
+                self._resume()
+                self._held, self._tapped = held, tapped
+                return True
             self._tapped.clear()
-            self._next_t = self._t_ready = time.perf_counter()
-            self._cpu_ready = time.thread_time()
+            if self.realtime:
+                time.sleep(1 / 30)
 
     # --- episodes --------------------------------------------------------------------------
     def _next_seed(self) -> int:
@@ -286,22 +353,31 @@ class KeyboardRecorder:
     def _play_episode(self) -> None:
         self.attempt += 1
         self.step = 0
-        self._speed_log = []
+        self._speed_log, self._pauses, self._action = [], [], ""
         seed = self._next_seed()
-        self.stats.starts.append(len(self.stats.work))  # that frame's work includes the reset
+        index = self.first_index + self.episode
         self._update_hud(None)
         # A seeded reset reloads the ROM (about 0.1 s of CPU): say so rather than freeze.
-        self.display.overlay(f"Episode {self.episode}", ["starting ..."], self.hud)
+        self.display.overlay(f"Episode {index}", ["starting ..."], self.hud)
+        self.stats.starts.append(len(self.stats.work))  # that frame's work includes the reset
         obs, info = self.env.reset(seed=seed)
+        lives = int(info.get("lives", 0))
+        self._lives = lives if lives > 0 else None
+        if self.key_map is not None and self.key_map.start_keys and self.policy is None:
+            if not self._wait_for_start_key():
+                self.done = True
+                return
+        self.echo(f"episode {index}: playing (seed {seed})")
         builder = EpisodeBuilder(obs, seed, self.source, rgb=info["rgb"] if self.keep_rgb else None)
         start_speed = self.speed
         action = 0
         while True:
             self._update_hud(builder)
             commands = self._events()
-            if "pause" in commands:
-                commands = [c for c in commands if c != "pause"]
-                got = self._pause(builder)
+            if "pause" in commands or "unfocused" in commands:
+                why = "focus" if "unfocused" in commands else "player"
+                commands = [c for c in commands if c not in ("pause", "unfocused")]
+                got = self._pause(builder, why)
                 commands += [got] if got else []
             for c in commands:
                 if c in ("faster", "slower"):
@@ -314,7 +390,8 @@ class KeyboardRecorder:
                 return
             if end in ("save", "quit"):
                 if len(builder):
-                    self._save(builder.finish("player", **self._finish_args(start_speed)))
+                    args = self._finish_args(start_speed)
+                    self._save(builder.finish(END_BY_COMMAND[end], **args))
                 if end == "quit":
                     self.done = True
                 return
@@ -324,20 +401,25 @@ class KeyboardRecorder:
                 stick = joystick(self._held | self._tapped)
                 action = self.key_map.action(stick, action)
             self._tapped.clear()
+            self._action = action_label(self.settings, action)
             obs, reward, terminated, truncated, info = self.env.step(action)
             builder.add(
                 action, reward, obs, terminated, truncated, info.get("lives", 0), info.get("rgb")
             )
             self.step = len(builder)
+            if self._lives is not None:
+                self._lives = int(info.get("lives", 0))
             if terminated or truncated:
                 reason = end_reason_of(terminated, truncated)
                 self._save(builder.finish(reason, **self._finish_args(start_speed)))
                 return
 
     def _finish_args(self, start_speed: float) -> dict[str, Any]:
-        args: dict[str, Any] = {"speed": start_speed}
+        args: dict[str, Any] = {"speed": start_speed, "steps_per_second": self.rate(start_speed)}
         if self._speed_log:
             args["speed_changes"] = list(self._speed_log)  # [step, new speed] pairs
+        if self._pauses:
+            args["pauses"] = list(self._pauses)  # [step, seconds, "player" or "focus"]
         return args
 
     def _save(self, episode: Episode) -> None:

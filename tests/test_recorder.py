@@ -110,7 +110,7 @@ def test_key_combinations_are_stored_as_the_right_actions(tmp_path):
         }
     )
     result = recorder(out, script, episodes=1, start_screen=True).run()
-    assert result.saved == [(10, "player")]
+    assert result.saved == [(10, "player_save")]
     expected = actions_of(
         ["NOOP", "LEFT", "UPLEFT", "UPLEFTFIRE", "NOOP", "RIGHTFIRE", "DOWNLEFT",
          "RIGHTFIRE", "FIRE", "NOOP"]
@@ -119,7 +119,7 @@ def test_key_combinations_are_stored_as_the_right_actions(tmp_path):
         ep = demos.load(0)
         assert ep.actions.tolist() == expected
         assert ep.source == HUMAN_SOURCE
-        assert ep.end_reason == "player" and ep.truncations.tolist() == [False] * 9 + [True]
+        assert ep.end_reason == "player_save" and ep.truncations.tolist() == [False] * 9 + [True]
     assert validate(out, frames=True).ok
     assert all(r.ok for r in replay_check(out))  # the stored frames are what those actions give
 
@@ -131,9 +131,9 @@ def test_pause_stops_time(tmp_path):
     frames_before = []
     original = rec._pause
 
-    def pause(builder):
+    def pause(*args):
         frames_before.append(len(rec.stats.shown))
-        got = original(builder)
+        got = original(*args)
         frames_before.append(len(rec.stats.shown))
         return got
 
@@ -152,7 +152,7 @@ def test_discard_drops_the_episode_and_restarts(tmp_path):
     out = tmp_path / "discard.h5"
     script = Script({(0, 8): tap("backspace"), (1, 5): tap("return")})
     result = recorder(out, script, episodes=1, seed=100).run()
-    assert result.discarded == 1 and result.saved == [(5, "player")]
+    assert result.discarded == 1 and result.saved == [(5, "player_save")]
     with DemoFile(out) as demos:
         assert [(e.length, e.seed) for e in demos.episodes] == [(5, 101)]
 
@@ -161,7 +161,7 @@ def test_discard_while_paused(tmp_path):
     out = tmp_path / "discard.h5"
     script = Script({(0, 4): tap("p"), (1, 3): tap("return")}, paused={3: tap("backspace")})
     result = recorder(out, script, episodes=1).run()
-    assert result.discarded == 1 and result.saved == [(3, "player")]
+    assert result.discarded == 1 and result.saved == [(3, "player_save")]
 
 
 @pytest.mark.parametrize("how", ["escape", "close"])
@@ -170,10 +170,10 @@ def test_esc_or_closing_saves_the_current_episode_truncated(tmp_path, how):
     quit_events = tap("escape") if how == "escape" else [pygame.event.Event(pygame.QUIT)]
     script = Script({(0, 6): tap("return"), (1, 7): quit_events})
     result = recorder(out, script).run()  # no episode limit: only quitting ends it
-    assert result.saved == [(6, "player"), (7, "player")]
+    assert result.saved == [(6, "player_save"), (7, "player_quit")]  # Enter, then Esc / close
     with DemoFile(out) as demos:
         ep = demos.load(1)
-        assert ep.length == 7 and ep.end_reason == "player"
+        assert ep.length == 7 and ep.end_reason == "player_quit"
         assert ep.truncations[-1] and not ep.terminations.any()
     assert validate(out).ok
 
