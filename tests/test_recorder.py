@@ -6,12 +6,14 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pygame
 import pytest
+from synthetic import SETTINGS, synthetic_episode
 
 import datasets.writer
 from datasets.env import ATARI_ACTIONS, settings_for
@@ -22,6 +24,7 @@ from datasets.validate import validate
 from recorder.display import HUD_HEIGHT, Display, Hud
 from recorder.headless import resolve_policy
 from recorder.play import HUMAN_SOURCE, KeyboardRecorder
+from recorder.saver import BackgroundWriter
 
 REPO = Path(__file__).resolve().parents[1]
 KEYS = {
@@ -261,6 +264,136 @@ def test_gym_game_from_the_keyboard_stores_vectors(tmp_path):
         assert ep.actions.tolist() == [1, 1, 1, 1, 1, 0, 0, 0]
         assert ep.observations.dtype == np.float32 and ep.observations.shape == (9, 4)
     assert len(rec.stats.shown) == 9  # one frame drawn per gym step, plus the reset
+
+
+def test_losing_focus_pauses_until_the_player_resumes(tmp_path):
+    out = tmp_path / "focus.h5"
+    focus_lost = pygame.event.Event(pygame.WINDOWFOCUSLOST)
+    script = Script(
+        {(0, 2): [down("right")], (0, 5): [focus_lost], (0, 9): tap("return")},
+        # Focus coming back does not resume; only P does.
+        paused={3: [pygame.event.Event(pygame.WINDOWFOCUSGAINED)], 30: tap("p")},
+    )
+    rec = recorder(out, script, episodes=1)
+    rec.run()
+    assert script.paused_polls == 30
+    assert len(set(script.seen_while_paused)) == 1 and script.seen_while_paused[0][0] == 5
+    with DemoFile(out) as demos:
+        ep = demos.load(0)
+        # Right was held when focus went; a key released elsewhere never sends KEYUP, so the
+        # held keys are dropped and play resumes with no key.
+        assert ep.actions.tolist() == actions_of(["NOOP"] * 2 + ["RIGHT"] * 3 + ["NOOP"] * 4)
+        ((step, seconds, why),) = ep.meta["pauses"]
+        assert (step, why) == (5, "focus") and seconds >= 0
+
+
+def test_pressing_p_is_logged_as_a_player_pause(tmp_path):
+    out = tmp_path / "pause.h5"
+    script = Script({(0, 3): tap("p"), (0, 4): tap("return")}, paused={2: tap("p")})
+    recorder(out, script, episodes=1).run()
+    with DemoFile(out) as demos:
+        assert [p[::2] for p in demos.load(0).meta["pauses"]] == [[3, "player"]]
+
+
+class Waits(Script):
+    """Counts each attempt's polls in the wait-for-a-start-key screen; posts
+    `at_wait[(attempt, poll)]` there."""
+
+    def __init__(self, at, at_wait):
+        super().__init__(at)
+        self.at_wait, self.wait_polls = dict(at_wait), {}
+
+    def __call__(self, rec):
+        if rec.phase == "wait":
+            poll = self.wait_polls[rec.attempt] = self.wait_polls.get(rec.attempt, 0) + 1
+            if poll > 1000:
+                raise AssertionError("still waiting for a start key after 1000 polls")
+            for e in self.at_wait.pop((rec.attempt, poll), []):
+                pygame.event.post(e)
+        else:
+            super().__call__(rec)
+
+
+def test_classic_control_waits_for_a_key_and_records_nothing_before_it(tmp_path):
+    out = tmp_path / "cart.h5"
+    # Episode 0 starts on the 20th poll of its wait screen with right, 1 after 50 with left;
+    # up (not a start key for CartPole) on the 5th poll starts nothing.
+    script = Waits(
+        {(0, 2): [up("right")], (0, 4): tap("return"), (1, 3): tap("return")},
+        {(0, 5): tap("up"), (0, 20): [down("right")], (1, 50): tap("left")},
+    )
+    rec = recorder(out, script, game="CartPole-v1", episodes=2)
+    assert rec.speed == 0.2  # CartPole's default
+    rec.run()
+    assert script.wait_polls == {0: 20, 1: 50}
+    with DemoFile(out) as demos:
+        # No push before the first key (the old loop pushed left, action 0, from step 0).
+        assert demos.load(0).actions.tolist() == [1, 1, 1, 1]  # right x2, then keep pushing
+        assert demos.load(1).actions.tolist() == [0, 0, 0]
+        info = demos.episodes[0]
+        assert info.speed == 0.2 and info.meta["steps_per_second"] == 10.0
+        assert [e.end_reason for e in demos.episodes] == ["player_save"] * 2
+
+
+def test_esc_on_the_start_key_screen_quits_without_saving(tmp_path):
+    out = tmp_path / "cart.h5"
+    script = Waits({(0, 3): tap("return")}, {(0, 2): tap("up"), (1, 3): tap("escape")})
+    result = recorder(out, script, game="MountainCar-v0").run()
+    assert result.saved == [(3, "player_save")]
+    with DemoFile(out) as demos:
+        assert demos.load(0).actions.tolist() == [1, 1, 1]  # up means coast, as no key does
+    assert script.wait_polls == {0: 2, 1: 3}
+
+
+def test_hud_shows_the_file_index_lives_action_and_speed_once(tmp_path):
+    out = tmp_path / "hud.h5"
+    recorder(out, Script({(0, 3): tap("return")}), episodes=1).run()
+    seen = []
+
+    class Look(Script):
+        def __call__(self, rec):
+            if rec.phase == "play" and rec.step in (4, 5):
+                seen.append(rec.hud.text())
+            super().__call__(rec)
+
+    said = []
+    script = Look({(0, 4): [down("right"), down("space")], (0, 6): tap("return")})
+    recorder(out, script, episodes=1, echo=said.append).run()
+    # This session's first episode is the file's second: "ep 1", not "ep 0".
+    assert seen[0].startswith("Breakout  ep 1  score 0  lives 5  step 4  NOOP  speed 1x")
+    assert "RIGHTFIRE" in seen[1] and seen[1].count("speed") == 1
+    assert "(15 steps/s)" in seen[0]
+    assert said[:2] == [f"appending to {out} (1 episodes)", "episode 1: playing (seed 0)"]
+    assert said[-1].startswith("saved episode 1: 6 steps, score 0, player_save")
+    assert said[2:-1] in ([], [f"writing 1 episode(s) to {out} ..."])  # if still writing
+
+
+def test_the_writer_says_it_waits_before_it_says_what_it_saved(tmp_path, monkeypatch):
+    """Quitting with episodes still queued logs "writing N" first, then their N saves."""
+    gate = threading.Event()
+    original = datasets.writer.DemoWriter.write
+
+    def gated(self, episode):
+        assert gate.wait(10)
+        return original(self, episode)
+
+    monkeypatch.setattr(datasets.writer.DemoWriter, "write", gated)
+    log = []
+    saver = BackgroundWriter(tmp_path / "w.h5", SETTINGS, lambda i, ep: log.append(f"saved {i}"))
+    saver.submit(synthetic_episode(5, seed=0))
+    saver.submit(synthetic_episode(6, seed=1))
+    assert saver.pending == 2
+
+    def waiting(n):
+        log.append(f"writing {n}")
+        gate.set()  # the writes can finish now, while close() still holds the log
+        time.sleep(0.05)
+
+    saver.close(on_wait=waiting)
+    assert log == ["writing 2", "saved 0", "saved 1"] and saver.pending == 0
+    saver = BackgroundWriter(tmp_path / "w.h5", SETTINGS)
+    saver.close(on_wait=log.append)  # nothing queued: nothing said
+    assert log[3:] == []
 
 
 def test_window_keeps_drawing_while_an_episode_is_written(tmp_path, monkeypatch):

@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -108,6 +109,36 @@ def test_no_display_is_one_line_and_leaves_no_file(tmp_path):
     )
     assert r.returncode == 1
     assert "Error: cannot open the game window" in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists()
+
+
+def _unused_display() -> str:
+    return next(
+        f":{n}" for n in range(900, 1000) if not Path(f"/tmp/.X11-unix/X{n}").exists()
+    )
+
+
+@pytest.mark.parametrize("display", [None, "unused"])
+def test_no_display_is_said_within_2_seconds(tmp_path, display):
+    """SDL would fall back to its offscreen driver and wait forever on an invisible window."""
+    out = tmp_path / "nodisplay.h5"
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env.pop("SDL_VIDEODRIVER", None)  # the Makefile's dummy driver: let SDL choose
+    if display is not None:
+        env["DISPLAY"] = _unused_display()
+    t0 = time.monotonic()
+    r = subprocess.run(
+        [sys.executable, "-m", "cli", "record", "--game", "hero", "--out", str(out)],
+        cwd=REPO, capture_output=True, text=True, env={**env, "PYTHONPATH": str(REPO)},
+        timeout=60,
+    )  # fmt: skip
+    elapsed = time.monotonic() - t0
+    assert r.returncode == 1, r.stderr
+    (line,) = r.stderr.splitlines()  # one line: no SDL or libwayland noise, no traceback
+    assert line.startswith("Error: no display for the game window (")
+    assert ("DISPLAY is not set" if display is None else f"DISPLAY={env['DISPLAY']}") in line
+    assert line.endswith("--policy ... --headless")
+    assert elapsed < 2.0, f"{elapsed:.1f} s"
     assert not out.exists()
 
 

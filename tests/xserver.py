@@ -115,7 +115,8 @@ class XServer:
         if not dpy:
             raise RuntimeError(f"cannot open {self.display}")
         try:
-            event = ClientMessage(type=33, window=window, format=32, display=dpy)  # 33: ClientMessage
+            client_message = 33  # the X event type
+            event = ClientMessage(type=client_message, window=window, format=32, display=dpy)
             event.message_type = x11.XInternAtom(dpy, b"WM_PROTOCOLS", 0)
             event.data[0] = x11.XInternAtom(dpy, b"WM_DELETE_WINDOW", 0)
             x11.XSendEvent(dpy, window, 0, 0, ctypes.byref(event))

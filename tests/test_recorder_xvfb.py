@@ -1,0 +1,211 @@
+"""`dqfd record` in a real window on a real X server (Xvfb), played with XTEST key events.
+
+These start Xvfb and `xdotool` (Debian packages `xvfb` and `xdotool`; `.ci/run` installs them)
+and are marked `xvfb`: `pytest -m "not xvfb"` leaves them out. Without the programs they are
+skipped, except under CI, where that is a failure.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+from xserver import SCREEN, Recorder, XServer, missing_tools
+
+from datasets.env import ATARI_ACTIONS
+from datasets.reader import DemoFile
+from datasets.validate import validate
+from recorder.display import HUD_HEIGHT
+
+pytestmark = pytest.mark.xvfb
+STEPS_PER_SECOND = 15  # Atari at speed 1: 60 frames/s, 4 frames a step
+TITLE = "dqfd record: Hero"
+
+
+@pytest.fixture(scope="module")
+def x(tmp_path_factory):
+    missing = missing_tools()
+    if missing:
+        message = f"needs {' and '.join(missing)} (apt-get install xvfb xdotool)"
+        if os.environ.get("CI"):
+            pytest.fail(message)
+        pytest.skip(message)
+    server = XServer(tmp_path_factory.mktemp("xvfb"))
+    yield server
+    server.stop()
+
+
+def start(x: XServer, out: Path, *args: str) -> tuple[Recorder, int]:
+    """A recorder on Hero, its window found and focused, past the start screen."""
+    rec = Recorder(x, "--game", "hero", "--out", str(out), *args)
+    window = x.find_window(TITLE)
+    x.xdotool("windowfocus", "--sync", str(window))
+    x.xdotool("key", "Return")
+    return rec, window
+
+
+def hold(x: XServer, keys: list[str], seconds: float, then=None) -> float:
+    """Hold `keys` down for about `seconds` (calling `then()` meanwhile); the measured hold."""
+    x.xdotool("keydown", *keys)
+    t0 = time.monotonic()
+    if then is not None:
+        time.sleep(seconds / 2)
+        then()
+    time.sleep(max(0.0, t0 + seconds - time.monotonic()))
+    t1 = time.monotonic()
+    x.xdotool("keyup", *keys)
+    return t1 - t0
+
+
+def window_shot(x: XServer, window: int) -> np.ndarray:
+    left, top, w, h = x.geometry(window)
+    return x.screenshot()[top : top + h, left : left + w]
+
+
+def save_shot(image: np.ndarray, path: Path) -> None:
+    """Write a PNG; DQFD_SCREENSHOTS=DIR keeps a copy there (how docs/ got its picture)."""
+    import cv2
+
+    cv2.imwrite(str(path), image[:, :, ::-1])
+    if os.environ.get("DQFD_SCREENSHOTS"):
+        shutil.copy(path, Path(os.environ["DQFD_SCREENSHOTS"]) / path.name)
+
+
+def test_keys_save_discard_quit_and_focus_in_a_real_window(x, tmp_path):
+    out = tmp_path / "hero.h5"
+    rec, window = start(x, out, "--seed", "0")
+    try:
+        left, top, w, h = x.geometry(window)
+        # The zoom that fits 1024x768 is 3 (zoom 4 would be 868 rows high), and it all shows.
+        assert (w, h) == (160 * 3, 210 * 3 + HUD_HEIGHT)
+        assert left >= 0 and top >= 0 and left + w <= SCREEN[0] and top + h <= SCREEN[1]
+        rec.wait_for("episode 0: playing (seed 0)")
+        holds = [
+            (["Right"], 1.0, "RIGHT"),
+            (["Left"], 0.6, "LEFT"),
+            (["space"], 0.6, "FIRE"),
+            (["Up", "Right", "space"], 0.8, "UPRIGHTFIRE"),
+            (["w", "a"], 0.6, "UPLEFT"),
+        ]
+        measured = {}
+        for keys, seconds, name in holds:
+            measured[name] = hold(x, keys, seconds)
+            time.sleep(0.3)
+        x.xdotool("key", "Return")
+        assert "player_save" in rec.wait_for("saved episode 0:")
+
+        # Episode 1: discarded with Backspace, then played again (seed 2) and paused by
+        # focus loss, which only P ends; Esc saves it as quit and stops the recorder.
+        rec.wait_for("episode 1: playing (seed 1)")
+        shot = []  # the HUD still shows the save message
+        hold(x, ["Up", "Right", "space"], 0.6, lambda: shot.append(window_shot(x, window)))
+        x.xdotool("key", "BackSpace")
+        rec.wait_for("discarded an episode")
+        rec.wait_for("episode 1: playing (seed 2)")
+        t_start = time.monotonic()
+        time.sleep(0.5)
+        x.xdotool("windowfocus", "--sync", str(x.root()))
+        t_lost = time.monotonic()
+        time.sleep(0.8)
+        paused = window_shot(x, window)
+        x.xdotool("windowfocus", "--sync", str(window))
+        time.sleep(0.5)  # focus is back, the game stays paused
+        x.xdotool("key", "p")
+        t_resumed = time.monotonic()
+        time.sleep(0.5)
+        t_end = time.monotonic()
+        x.xdotool("key", "Escape")
+        assert "player_quit" in rec.wait_for("saved episode 1:")
+        assert rec.finish() == 0
+    finally:
+        rec.kill()
+    assert rec.lines[-1] == f"2 episode(s) saved to {out}, 1 discarded"
+    assert validate(out, frames=True).ok
+
+    with DemoFile(out) as demos:
+        ep0, ep1 = demos.load(0), demos.load(1)
+    counts = Counter(ATARI_ACTIONS[a] for a in ep0.actions)
+    for name, seconds in measured.items():
+        expected = seconds * STEPS_PER_SECOND
+        assert abs(counts[name] - expected) <= 2, (name, counts[name], expected, counts)
+    assert ep0.end_reason == "player_save" and ep0.truncations[-1]
+    assert (ep1.end_reason, ep1.seed) == ("player_quit", 2)
+    played = (t_lost - t_start) + (t_end - t_resumed)
+    assert abs(ep1.length - played * STEPS_PER_SECOND) <= 3, (ep1.length, played)
+    ((step, seconds, why),) = ep1.meta["pauses"]
+    assert why == "focus" and seconds >= 1.2 and abs(step - (t_lost - t_start) * 15) <= 3
+
+    # What the player saw: the HUD above the game, recording; the pause screen darker.
+    (image,) = shot
+    save_shot(image, tmp_path / "recorder.png")
+    assert image.shape == (h, w, 3)
+    assert image[HUD_HEIGHT // 4, 14].tolist() == [230, 30, 30]  # the red recording dot
+    assert (image[:HUD_HEIGHT // 2, 30:].max(axis=2) > 200).sum() > 300  # the status line
+    assert (image[HUD_HEIGHT // 2 : HUD_HEIGHT].max(axis=2) > 200).sum() > 300  # the message
+    assert paused[HUD_HEIGHT:].mean() < 0.6 * image[HUD_HEIGHT:].mean()
+
+
+def test_resizing_keeps_the_aspect_ratio_and_closing_saves(x, tmp_path):
+    out = tmp_path / "hero.h5"
+    rec, window = start(x, out, "--seed", "5")
+    try:
+        rec.wait_for("episode 0: playing (seed 5)")
+        time.sleep(0.3)
+        before = window_shot(x, window)
+        x.xdotool("windowsize", "--sync", str(window), "700", "400")
+        time.sleep(0.3)
+        after = window_shot(x, window)
+        x.close_window(window)  # what a window manager's close button sends
+        assert "player_quit" in rec.wait_for("saved episode 0:")
+        assert rec.finish() == 0
+    finally:
+        rec.kill()
+    assert after.shape == (400, 700, 3)
+
+    def extent(image):  # width and height of what is not black under the HUD
+        rows, cols = np.nonzero(image[HUD_HEIGHT:].max(axis=2) > 40)
+        return cols.max() - cols.min(), rows.max() - rows.min(), (cols.min() + cols.max()) / 2
+
+    (w0, h0, _), (w1, h1, centre) = extent(before), extent(after)
+    scale = (400 - HUD_HEIGHT) / 210 / 3  # the game fills the height now
+    assert w1 / w0 == pytest.approx(scale, rel=0.03) and h1 / h0 == pytest.approx(scale, rel=0.03)
+    assert abs(centre - 350) < 20  # letterboxed in the middle, not stretched to 700
+    with DemoFile(out) as demos:
+        assert [e.end_reason for e in demos.episodes] == ["player_quit"]
+
+
+def test_kill_9_right_after_enter_never_loses_an_earlier_episode(x, tmp_path):
+    """Each run appends one episode, saves it with Enter and is killed at once, a few ms
+    later (the episode may be in the middle of its write), or as soon as it says it saved."""
+    out = tmp_path / "killed.h5"
+    kept: list[bytes] = []  # every episode the file has held, as actions and frames
+    for run, when in enumerate((0.0, "saved", 0.03, 0.08)):
+        rec, _ = start(x, out, "--seed", str(10 * run))
+        try:
+            rec.wait_for(f"episode {len(kept)}: playing")
+            time.sleep(0.4)
+            x.xdotool("key", "Return")
+            if when == "saved":
+                rec.wait_for(f"saved episode {len(kept)}:")
+            else:
+                time.sleep(when)
+            rec.proc.send_signal(signal.SIGKILL)
+            assert rec.proc.wait(10) == -signal.SIGKILL
+        finally:
+            rec.kill()
+        report = validate(out, frames=True)
+        assert report.ok, [str(p) for p in report.problems]
+        with DemoFile(out) as demos:
+            now = [
+                demos.load(i).actions.tobytes() + demos.load(i).observations.tobytes()
+                for i in range(len(demos.episodes))
+            ]
+        assert now[: len(kept)] == kept, f"run {run}: an earlier episode changed or was lost"
+        assert len(now) == len(kept) + 1 if when == "saved" else len(now) - len(kept) in (0, 1)
+        kept = now
