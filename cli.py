@@ -284,9 +284,9 @@ def _load_checkpoint_policy(path: str, settings: Any) -> Any:
     "--speed",
     type=click.FloatRange(min=0, min_open=True),
     help="Game speed multiplier, stored with each episode. 1 is a game's own rate (Atari: real "
-    "time, 60 frames/s = 15 steps/s). Default: 1, but classic control is slowed so that a "
-    "person can react: CartPole-v1 0.2 (10 steps/s), Acrobot-v1 1/3 (5), MountainCar-v0 1 "
-    "(30), LunarLander-v3 0.5 (25); the reasons are listed below.",
+    "time, 60 frames/s = 15 steps/s). Default: 1, but keyboard play of classic control is "
+    "slowed so that a person can react: CartPole-v1 0.2 (10 steps/s), Acrobot-v1 1/3 (5), "
+    "MountainCar-v0 1 (30), LunarLander-v3 0.5 (25); the reasons are listed below.",
 )
 @click.option(
     "--zoom",

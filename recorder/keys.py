@@ -7,6 +7,7 @@ opposite directions cancel. Gym environments get a per-game map of the same joys
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
@@ -175,10 +176,10 @@ GYM_KEYS: dict[str, KeyMap] = {
 }
 
 CONTROLS_LEGEND: tuple[str, ...] = (
-    "P: pause / resume",
+    "P: pause / resume (the game also pauses when the window loses focus)",
     "Backspace: discard this episode and restart",
-    "Enter: end and save this episode, start the next",
-    "Esc or closing the window: quit (this episode is saved as truncated)",
+    "Enter: save this episode (end_reason player_save), start the next",
+    "Esc or closing the window: save this episode (player_quit) and stop",
     "- / =: slower / faster",
 )
 
@@ -221,4 +222,4 @@ def help_text() -> str:
         f"  Atari: speed 1, {ATARI_KEYS.why}",
         *(f"  {m.game}: speed {m.speed:.2g}, {m.why}" for m in GYM_KEYS.values()),
     ]
-    return "\n".join(lines)
+    return "\n".join(textwrap.fill(x, 88, subsequent_indent="      ") for x in lines)
