@@ -159,7 +159,7 @@ class Display:
         self.screen = pygame.display.set_mode(self.size, pygame.RESIZABLE)
         pygame.display.set_caption(title)
         self._last: np.ndarray | None = None
-        self._status: tuple[tuple[str, int], list[pygame.Surface]] | None = None
+        self._rendered: dict[tuple, list[pygame.Surface]] = {}
         self._scaled: pygame.Surface | None = None
 
     def _surface(self) -> pygame.Surface:
@@ -182,20 +182,23 @@ class Display:
     def _text(
         self, text: str, width: int, color: tuple[int, int, int], px: int = HUD_FONT_PX
     ) -> list[pygame.Surface]:
-        font, lines = self.fonts.fit(text, width, px)
-        return [font.render(line, True, color) for line in lines]
+        """`text` rendered to fit `width`, one surface a line (cached: drawn every frame)."""
+        key = (text, width, color, px)
+        if key not in self._rendered:
+            if len(self._rendered) > 64:
+                self._rendered.clear()
+            font, lines = self.fonts.fit(text, width, px)
+            self._rendered[key] = [font.render(line, True, color) for line in lines]
+        return self._rendered[key]
 
     def _hud(self, hud: Hud) -> None:
         width = self.screen.get_width()
-        text = hud.text()
-        key = (text, width)
-        if self._status is None or self._status[0] != key:
-            self._status = (key, self._text(text, max(1, width - 32), TEXT))
+        status = self._text(hud.text(), max(1, width - 32), TEXT)
         pygame.draw.rect(self.screen, BACKGROUND, (0, 0, width, HUD_HEIGHT))
         if hud.recording:
             pygame.draw.circle(self.screen, RED, (14, HUD_ROW // 2), 7)
         y = 0
-        for line in self._status[1]:
+        for line in status:
             self.screen.blit(line, (28, y + (HUD_ROW - line.get_height()) // 2))
             y += line.get_height()
         if hud.message:

@@ -373,16 +373,7 @@ class KeyboardRecorder:
         action = 0
         while True:
             self._update_hud(builder)
-            commands = self._events()
-            if "pause" in commands or "unfocused" in commands:
-                why = "focus" if "unfocused" in commands else "player"
-                commands = [c for c in commands if c not in ("pause", "unfocused")]
-                got = self._pause(builder, why)
-                commands += [got] if got else []
-            for c in commands:
-                if c in ("faster", "slower"):
-                    self._change_speed(c)
-            end = next((c for c in commands if c in ("discard", "save", "quit")), None)
+            end = self._controls(builder)
             if end == "discard":
                 self.result.discarded += 1
                 self._say(f"discarded {len(builder)} steps")
@@ -413,6 +404,22 @@ class KeyboardRecorder:
                 reason = end_reason_of(terminated, truncated)
                 self._save(builder.finish(reason, **self._finish_args(start_speed)))
                 return
+
+    def _controls(self, builder: EpisodeBuilder) -> str | None:
+        """Act on the controls pressed since the last step (pause, speed); returns the one
+        that ends the episode ("discard", "save" or "quit"), if any."""
+        commands = self._events()
+        if self.policy is not None:  # someone watching a policy may look elsewhere
+            commands = [c for c in commands if c != "unfocused"]
+        if "pause" in commands or "unfocused" in commands:
+            why = "focus" if "unfocused" in commands else "player"
+            commands = [c for c in commands if c not in ("pause", "unfocused")]
+            got = self._pause(builder, why)
+            commands += [got] if got else []
+        for c in commands:
+            if c in ("faster", "slower"):
+                self._change_speed(c)
+        return next((c for c in commands if c in ("discard", "save", "quit")), None)
 
     def _finish_args(self, start_speed: float) -> dict[str, Any]:
         args: dict[str, Any] = {"speed": start_speed, "steps_per_second": self.rate(start_speed)}
