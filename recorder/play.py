@@ -367,6 +367,7 @@ class KeyboardRecorder:
             if not self._wait_for_start_key():
                 self.done = True
                 return
+            self._speed_log = []  # a speed chosen while waiting is the episode's own speed
         self.echo(f"episode {index}: playing (seed {seed})")
         builder = EpisodeBuilder(obs, seed, self.source, rgb=info["rgb"] if self.keep_rgb else None)
         start_speed = self.speed

@@ -317,10 +317,10 @@ class Waits(Script):
 def test_classic_control_waits_for_a_key_and_records_nothing_before_it(tmp_path):
     out = tmp_path / "cart.h5"
     # Episode 0 starts on the 20th poll of its wait screen with right, 1 after 50 with left;
-    # up (not a start key for CartPole) on the 5th poll starts nothing.
+    # up (not a start key for CartPole) on the 5th poll starts nothing; "=" speeds it up.
     script = Waits(
         {(0, 2): [up("right")], (0, 4): tap("return"), (1, 3): tap("return")},
-        {(0, 5): tap("up"), (0, 20): [down("right")], (1, 50): tap("left")},
+        {(0, 5): tap("up"), (0, 10): tap("="), (0, 20): [down("right")], (1, 50): tap("left")},
     )
     rec = recorder(out, script, game="CartPole-v1", episodes=2)
     assert rec.speed == 0.2  # CartPole's default
@@ -330,8 +330,9 @@ def test_classic_control_waits_for_a_key_and_records_nothing_before_it(tmp_path)
         # No push before the first key (the old loop pushed left, action 0, from step 0).
         assert demos.load(0).actions.tolist() == [1, 1, 1, 1]  # right x2, then keep pushing
         assert demos.load(1).actions.tolist() == [0, 0, 0]
+        # "=" while waiting chose the speed the episode starts at: not a change during it.
         info = demos.episodes[0]
-        assert info.speed == 0.2 and info.meta["steps_per_second"] == 10.0
+        assert info.speed == 0.25 and info.meta == {"steps_per_second": 12.5}
         assert [e.end_reason for e in demos.episodes] == ["player_save"] * 2
 
 
