@@ -1,7 +1,13 @@
 """Scripted demonstrators: policies written by hand that play far better than random.
 
 `make_scripted(name, env)` returns a policy `(obs, info) -> action` for `env` (made by the
-environment factory); Atari demonstrators may read the emulator's RAM through `env.ale`.
+environment factory); Atari demonstrators read the emulator's RAM through `env.ale`.
+
+The Atari ones act on what a player sees (the ball, the paddle and their motion; the cars in
+the lanes) and are written for the factory's defaults: frame skip 4, no sticky actions.
+RAM addresses come from AtariARI's annotations (Anand et al. 2019,
+github.com/mila-iqia/atari-representation-learning, atariari/benchmark/ram_annotations.py)
+where it has them, and otherwise from comparing RAM with the screen frame by frame.
 """
 
 from __future__ import annotations
@@ -61,13 +67,17 @@ def _reflect(x: float, lo: float, hi: float) -> float:
 
 
 def breakout(env: Any) -> Policy:
-    """Serve, then move the paddle to where the falling ball will cross the paddle's row.
+    """Move the paddle to where the falling ball will cross the paddle's row; else FIRE.
 
     The landing point is extrapolated from the ball's motion over the last step, with
-    reflections off the side walls; a dead band stops the paddle from jittering. Scores
-    about 330 per game (a random policy: about 2).
+    reflections off the side walls; a dead band stops the paddle from jittering. The idle
+    action is FIRE, not NOOP: FIRE changes nothing while a ball is in play (the RAM stays
+    byte for byte that of NOOP), and with no ball it serves. So the serve is what the
+    demonstrator does whenever it waits, on a screen with no ball or a ball it is already
+    under, and a network that copies it serves too (with NOOP as the idle action FIRE was
+    one action per life, 0.2%). Scores about 350 per game (a random policy: about 2).
     """
-    noop, fire, right, left = _action_ids(env, "NOOP", "FIRE", "RIGHT", "LEFT")
+    fire, right, left = _action_ids(env, "FIRE", "RIGHT", "LEFT")
     state = {"x": -1, "y": -1, "score": -1, "stall": 0, "offset": 0, "frame": 1 << 62}
 
     def act(obs: np.ndarray, info: dict[str, Any]) -> int:
@@ -97,7 +107,192 @@ def breakout(env: Any) -> Policy:
             return right
         if paddle > target + _BK_DEADBAND:
             return left
-        return noop
+        return fire
+
+    return act
+
+
+# Pong RAM (AtariARI: 51, 49, 54, 13, 14; the rest from RAM traces beside the screen):
+# our paddle's y at 51 (38 = top .. 203 = bottom; it covers screen rows y-13 .. y+2), ball x
+# at 49 and ball y at 54 (0 while no ball is in play; the ball covers rows y-14 .. y-11),
+# scores at 13 (the computer) and 14 (us). RIGHT moves our paddle up, LEFT down.
+PONG_PADDLE, PONG_BALL_X, PONG_BALL_Y = 51, 49, 54
+# The ball moves exactly one unit of x per frame; at x = 188 our paddle returns it when
+# ball_y - paddle_y is in -2..16, else the point is lost. Where it hits decides the return:
+# -2..0 steep up, 1..4 shallow up, 5..8 flat, 9..11 shallow down, 12..16 steep down. The
+# computer returns flat and shallow balls for ever (rallies of thousands of steps, no points);
+# it misses steep ones sent across the court, so the demonstrator aims the top edge (0) at
+# a ball arriving in the lower half (y > 125) and the bottom edge (15) at one in the upper half.
+_PG_HIT_X, _PG_WALLS, _PG_MID_Y, _PG_EDGES = 188, (44.5, 205.5), 125, (0, 15)
+_PG_FOLLOW, _PG_IDLE_Y = 7, 118  # paddle y = ball y - 7 is centred on the ball
+# The paddle's momentum. The ROM smooths the paddle controller (a potentiometer that ALE moves
+# 5.75 units per frame while RIGHT or LEFT is held, clamped to 10..203): on every even episode
+# frame, y += (pot one frame earlier - y) / 2, clamped to 38..203. Fitted to per-frame RAM
+# traces under random held actions (mean error about 1 unit); the demonstrator keeps its own
+# estimate of the pot and corrects it each step by twice the paddle's observed error.
+_PG_POT_SPEED, _PG_POT, _PG_Y = 5.75, (10.0, 203.0), (38.0, 203.0)
+_PG_PLAN_STEPS = 8  # within this many steps of the hit, plan the moves exactly
+
+
+def _pong_paddle(
+    y: float, pot: float, pot_prev: float, moves: np.ndarray, frames: int, phase: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(y, pot, pot one frame earlier) after `frames` frames, for each row of `moves`.
+
+    `moves[i, k]` is -1 (up), 0 or +1 (down) for step k of plan i (4 frames a step; none after
+    the plan ends); the paddle follows the pot on frames f with f % 2 == phase.
+    """
+    n = moves.shape[0]
+    y_, pot_, prev = np.full(n, y), np.full(n, pot), np.full(n, pot_prev)
+    for f in range(frames):
+        k = f // 4
+        prev = pot_
+        if k < moves.shape[1]:
+            pot_ = np.clip(pot_ + moves[:, k] * _PG_POT_SPEED, *_PG_POT)
+        if f % 2 == phase:
+            y_ = np.clip(y_ + 0.5 * (prev - y_), *_PG_Y)
+    return y_, pot_, prev
+
+
+def _pong_plans(steps: int) -> np.ndarray:
+    """Candidate move sequences over `steps` steps: wait, move one way, pause, move back a bit.
+
+    Rows with fewer moves come first, so the first of equally good plans moves least.
+    """
+    plans = {(0,) * steps}
+    for u in (-1, 1):
+        for wait in range(steps):
+            for run in range(1, steps - wait + 1):
+                for pause in range(3):
+                    for back in range(3):
+                        seq = (0,) * wait + (u,) * run + (0,) * pause + (-u,) * back
+                        plans.add((seq + (0,) * steps)[:steps])
+    return np.array(sorted(plans, key=lambda p: (sum(map(abs, p)), p)), np.float64)
+
+
+_PONG_PLANS = {n: _pong_plans(n) for n in range(1, _PG_PLAN_STEPS + 1)}
+
+
+def pong(env: Any) -> Policy:
+    """Predict where the ball will reach our paddle and plan the paddle's moves to meet it.
+
+    The ball's path is extrapolated with its bounces off the top and bottom walls; the
+    paddle's is simulated with its momentum (above), and within 8 steps of the hit the
+    demonstrator takes the first move of the plan that puts the aimed edge of the paddle on
+    the ball. While the ball moves away the paddle follows its height. Wins 21-0 on every seed
+    tried (a random policy: about -20.7).
+    """
+    noop, up, down = _action_ids(env, "NOOP", "RIGHT", "LEFT")
+    ale = env.ale
+    s: dict[str, Any] = {"frame": 1 << 62}
+
+    def act(obs: np.ndarray, info: dict[str, Any]) -> int:
+        ram = ale.getRAM()
+        y, bx, by = int(ram[PONG_PADDLE]), int(ram[PONG_BALL_X]), int(ram[PONG_BALL_Y])
+        frame = int(info.get("frame", 0))
+        if frame <= s["frame"]:  # a new episode
+            s.update(y=float(y), pot=float(y), prev=float(y), ball=None, seg=None)
+        s["frame"] = frame
+        phase = (ale.getEpisodeFrameNumber() + 1) % 2
+        error = 2.0 * (y - s["y"])
+        s.update(
+            y=float(y),
+            pot=float(np.clip(s["pot"] + error, *_PG_POT)),
+            prev=float(np.clip(s["prev"] + error, *_PG_POT)),
+        )
+        target, frames = float(_PG_IDLE_Y), None
+        last, s["ball"] = s["ball"], ((bx, by) if by else None)
+        if not by:
+            s["seg"] = None
+        elif last is not None:
+            dx, dy = bx - last[0], by - last[1]
+            # The ball's path since its last bounce: [x, y, x direction, y direction, speed]
+            seg = s["seg"]
+            if seg is None or np.sign(dx) != seg[2]:  # served or hit by a paddle
+                seg = s["seg"] = [bx, by, np.sign(dx), np.sign(dy), None]
+            elif dy and seg[3] and np.sign(dy) != seg[3]:  # off a wall: same speed, turned
+                seg = s["seg"] = [bx, by, seg[2], np.sign(dy), None if seg[4] is None else -seg[4]]
+            if not seg[3]:
+                seg[3] = np.sign(dy)
+            n = abs(bx - seg[0])
+            if n >= 4:
+                seg[4] = (by - seg[1]) / n
+            vy = seg[4] if seg[4] is not None else dy / max(abs(dx), 1)
+            if 0 < dx and bx < _PG_HIT_X:
+                frames = _PG_HIT_X - bx
+                ball_at_hit = _reflect(by + vy * frames, *_PG_WALLS)
+                target = ball_at_hit - _PG_EDGES[int(ball_at_hit <= _PG_MID_Y)]
+            elif dx < 0:
+                target = by - _PG_FOLLOW
+        if frames is not None and frames <= 4 * _PG_PLAN_STEPS:
+            plans = _PONG_PLANS[(frames + 3) // 4]
+            at_hit = _pong_paddle(s["y"], s["pot"], s["prev"], plans, frames, phase)[0]
+            best = np.argmin(np.abs(at_hit - target) + 0.01 * np.abs(plans).sum(1))
+            move = int(plans[best, 0])
+        else:  # far from a hit: bring the pot, where the paddle comes to rest, near the target
+            pots = np.clip(s["pot"] + 4 * _PG_POT_SPEED * np.array([-1, 0, 1]), *_PG_POT)
+            move = int(np.argmin(np.abs(pots - target))) - 1
+        y_, pot, prev = _pong_paddle(s["y"], s["pot"], s["prev"], np.array([[move]]), 4, phase)
+        s.update(y=float(y_[0]), pot=float(pot[0]), prev=float(prev[0]))
+        return down if move > 0 else up if move < 0 else noop
+
+    return act
+
+
+# Freeway RAM (AtariARI: chicken y at 14, score at 103 in BCD, car x per lane at 108..117):
+# lane 0 is the bottom one; lanes 0-4 drive right and 5-9 left, at 1/5, 1/4, 1/3, 1/2 and 1
+# units per frame (lane 4 and 5 the fastest), wrapping at 160. The chicken's y is 6 on the
+# kerb and grows by 1 a frame while UP is held; at 178 a point is scored and it is back at 6.
+# A hit pushes it down about 24 units and stuns it. Which car can hit the chicken at which y,
+# and at which car x, was found by putting the chicken at every y (writing RAM 14) and waiting
+# for the hit: lane L hits in the y band below, while its car's x is in 40..53 (the edges vary
+# by a few units with the chicken's sprite row); one unit of margin each side.
+FREEWAY_CHICKEN_Y, FREEWAY_CARS = 14, slice(108, 118)
+_FW_SPEED = np.array([1 / 5, 1 / 4, 1 / 3, 1 / 2, 1, -1, -1 / 2, -1 / 3, -1 / 4, -1 / 5])
+_FW_BANDS = ((13, 28), (29, 44), (45, 60), (61, 76), (77, 93), (94, 109), (110, 125),
+             (126, 141), (142, 157), (158, 173))  # fmt: skip
+_FW_HIT_X, _FW_SCORE_Y, _FW_BOTTOM_Y, _FW_HORIZON = (39, 54), 178, 6, 12
+
+
+def freeway(env: Any) -> Policy:
+    """Cross when the lanes ahead are clear; wait (or step back) for a gap when they are not.
+
+    Each step plans the next 12 steps (48 frames) over UP, NOOP and DOWN by dynamic
+    programming on the chicken's y, with every car moved at its lane's speed and each frame
+    checked for a hit; it takes the first action of the plan that gets highest (a point is
+    worth more than any height) without a hit, preferring UP, then NOOP, then DOWN. Scores
+    30-32 per game (always UP: about 21-23; random: about 0).
+    """
+    actions = _action_ids(env, "UP", "NOOP", "DOWN")
+    moves = np.array([1, 0, -1])
+    ale = env.ale
+    frames = 4 * _FW_HORIZON
+    ys = np.arange(_FW_SCORE_Y + 1)
+    in_band = np.stack([(ys >= lo) & (ys <= hi) for lo, hi in _FW_BANDS])  # (lane, y)
+    t = np.arange(frames + 1)[:, None]
+
+    def act(obs: np.ndarray, info: dict[str, Any]) -> int:
+        ram = ale.getRAM()
+        y0 = min(int(ram[FREEWAY_CHICKEN_Y]), _FW_SCORE_Y)
+        cars = ram[FREEWAY_CARS].astype(np.float64) + _FW_SPEED * t  # (frame, lane)
+        hot = (cars - _FW_HIT_X[0]) % 160 <= _FW_HIT_X[1] - _FW_HIT_X[0]
+        danger = (hot.astype(np.uint8) @ in_band.astype(np.uint8)) > 0  # (frame, y)
+        value = ys.astype(np.float64)  # after the horizon: the height reached
+        for k in range(_FW_HORIZON - 1, -1, -1):
+            y = np.broadcast_to(ys, (3, ys.size)).copy()
+            alive = np.ones(y.shape, bool)
+            scored = np.zeros(y.shape, bool)
+            for f in range(1, 5):
+                y = np.where(scored, y, np.clip(y + moves[:, None], _FW_BOTTOM_Y, _FW_SCORE_Y))
+                scored |= alive & (y >= _FW_SCORE_Y)
+                alive &= scored | ~danger[4 * k + f, y]
+            # a point beats any height, sooner beats later; a hit is worst, later beats sooner
+            step_value = np.where(scored, 1000.0 - k, value[y])
+            step_value = np.where(alive, step_value, -10_000.0 + 100 * k)
+            if k == 0:
+                return actions[int(np.argmax(step_value[:, y0]))]  # ties: the first, UP
+            value = step_value.max(0)
+        raise AssertionError("unreachable")
 
     return act
 
@@ -107,6 +302,8 @@ SCRIPTED: dict[str, tuple[str, Callable[[Any], Policy]]] = {
     "cartpole": ("CartPole-v1", cartpole),
     "mountaincar": ("MountainCar-v0", mountaincar),
     "breakout": ("Breakout", breakout),
+    "pong": ("Pong", pong),
+    "freeway": ("Freeway", freeway),
 }
 
 
