@@ -55,8 +55,10 @@ def _action_ids(env: Any, *names: str) -> list[int]:
 BREAKOUT_PADDLE, BREAKOUT_BALL_X, BREAKOUT_BALL_Y, BREAKOUT_SCORE = 72, 99, 101, 84
 _BK_LEFT_WALL, _BK_RIGHT_WALL, _BK_PADDLE_Y, _BK_DEADBAND = 57, 198, 180, 10
 # Where under the paddle to catch the ball. A deterministic player can fall into a loop that
-# hits no brick; after `_BK_STALL` steps without points it moves on to the next offset.
-_BK_OFFSETS, _BK_STALL = (-9, -3, -15, -6, -12), 300
+# hits no brick; after `_BK_STALL` steps without points it moves on to the next offset, with
+# a narrower dead band so that the offset changes where the ball meets the paddle (with the
+# wide one a loop lasted 8,000 steps).
+_BK_OFFSETS, _BK_STALL, _BK_STALL_DEADBAND = (-9, -3, -15, -6, -12), 300, 3
 
 
 def _reflect(x: float, lo: float, hi: float) -> float:
@@ -103,9 +105,10 @@ def breakout(env: Any) -> Policy:
             target = _reflect(x + dx * (_BK_PADDLE_Y - y) / dy, _BK_LEFT_WALL, _BK_RIGHT_WALL)
         state.update(x=x, y=y)
         target += _BK_OFFSETS[state["offset"] % len(_BK_OFFSETS)]
-        if paddle < target - _BK_DEADBAND:
+        band = _BK_DEADBAND if state["stall"] < _BK_STALL else _BK_STALL_DEADBAND
+        if paddle < target - band:
             return right
-        if paddle > target + _BK_DEADBAND:
+        if paddle > target + band:
             return left
         return fire
 
@@ -240,43 +243,45 @@ def pong(env: Any) -> Policy:
 
 
 # Freeway RAM (AtariARI: chicken y at 14, score at 103 in BCD, car x per lane at 108..117):
-# lane 0 is the bottom one; lanes 0-4 drive right and 5-9 left, at 1/5, 1/4, 1/3, 1/2 and 1
-# units per frame (lane 4 and 5 the fastest), wrapping at 160. The chicken's y is 6 on the
-# kerb and grows by 1 a frame while UP is held; at 178 a point is scored and it is back at 6.
-# A hit pushes it down about 24 units and stuns it. Which car can hit the chicken at which y,
-# and at which car x, was found by putting the chicken at every y (writing RAM 14) and waiting
-# for the hit: lane L hits in the y band below, while its car's x is in 40..53 (the edges vary
-# by a few units with the chicken's sprite row); one unit of margin each side.
+# lane 0 is the bottom one; lanes 0-4 drive right and 5-9 left, one unit every 5, 4, 3, 2
+# and 1 frames (lanes 4 and 5 the fastest), wrapping at 160. Lane L moves on the episode
+# frames n with n % period == phase (below; the same on every seed and all game long, found
+# from per-frame RAM traces), so where the cars will be is known exactly. The chicken's y is
+# 6 on the kerb and grows by 1 a frame while UP is held; at 178 a point is scored and it is
+# back at 6. A hit pushes it down about 24 units and stuns it. Where a car hits was found by
+# writing the chicken's y and a car's x into RAM and stepping a frame: lane L's car hits
+# when the chicken's y (after the frame's move) is in 13 + 16 L .. 29 + 16 L and the car's x
+# in 40..53. The demonstrator plans with a unit to spare each side (39..54), and with
+# 40..53 only when the margin leaves no way out (else it would take a certain hit).
 FREEWAY_CHICKEN_Y, FREEWAY_CARS = 14, slice(108, 118)
-_FW_SPEED = np.array([1 / 5, 1 / 4, 1 / 3, 1 / 2, 1, -1, -1 / 2, -1 / 3, -1 / 4, -1 / 5])
-_FW_BANDS = ((13, 28), (29, 44), (45, 60), (61, 76), (77, 93), (94, 109), (110, 125),
-             (126, 141), (142, 157), (158, 173))  # fmt: skip
-_FW_HIT_X, _FW_SCORE_Y, _FW_BOTTOM_Y, _FW_HORIZON = (39, 54), 178, 6, 12
+_FW_PERIOD = np.array([5, 4, 3, 2, 1, 1, 2, 3, 4, 5])
+_FW_PHASE = np.array([2, 2, 2, 0, 0, 0, 1, 1, 1, 1])
+_FW_DIRECTION = np.array([1, 1, 1, 1, 1, -1, -1, -1, -1, -1])
+_FW_BAND, _FW_HIT_X, _FW_SAFE_X = (13, 29), (40, 53), (39, 54)
+_FW_SCORE_Y, _FW_BOTTOM_Y, _FW_HORIZON = 178, 6, 12
 
 
 def freeway(env: Any) -> Policy:
     """Cross when the lanes ahead are clear; wait (or step back) for a gap when they are not.
 
     Each step plans the next 12 steps (48 frames) over UP, NOOP and DOWN by dynamic
-    programming on the chicken's y, with every car moved at its lane's speed and each frame
-    checked for a hit; it takes the first action of the plan that gets highest (a point is
-    worth more than any height) without a hit, preferring UP, then NOOP, then DOWN. Scores
-    30-32 per game (always UP: about 21-23; random: about 0).
+    programming on the chicken's y, with the cars where they will be and each frame checked
+    for a hit; it takes the first action of the plan that gets highest (a point is worth
+    more than any height) without a hit, preferring UP, then NOOP, then DOWN. Scores 32 per
+    game and is never hit on every seed tried (always UP: about 21-23; random: about 0).
     """
     actions = _action_ids(env, "UP", "NOOP", "DOWN")
     moves = np.array([1, 0, -1])
     ale = env.ale
-    frames = 4 * _FW_HORIZON
     ys = np.arange(_FW_SCORE_Y + 1)
-    in_band = np.stack([(ys >= lo) & (ys <= hi) for lo, hi in _FW_BANDS])  # (lane, y)
-    t = np.arange(frames + 1)[:, None]
+    lo = _FW_BAND[0] + 16 * np.arange(10)[:, None]
+    in_band = ((ys >= lo) & (ys <= lo + _FW_BAND[1] - _FW_BAND[0])).astype(np.uint8)  # (lane, y)
+    t = np.arange(4 * _FW_HORIZON + 1)[:, None]
 
-    def act(obs: np.ndarray, info: dict[str, Any]) -> int:
-        ram = ale.getRAM()
-        y0 = min(int(ram[FREEWAY_CHICKEN_Y]), _FW_SCORE_Y)
-        cars = ram[FREEWAY_CARS].astype(np.float64) + _FW_SPEED * t  # (frame, lane)
-        hot = (cars - _FW_HIT_X[0]) % 160 <= _FW_HIT_X[1] - _FW_HIT_X[0]
-        danger = (hot.astype(np.uint8) @ in_band.astype(np.uint8)) > 0  # (frame, y)
+    def plan(y0: int, cars: np.ndarray, hit_x: tuple[int, int]) -> tuple[float, int]:
+        """(value, action) of the best plan from y0 when cars hit in the x range `hit_x`."""
+        hot = (cars - hit_x[0]) % 160 <= hit_x[1] - hit_x[0]  # (frame, lane)
+        danger = (hot.astype(np.uint8) @ in_band) > 0  # (frame, y)
         value = ys.astype(np.float64)  # after the horizon: the height reached
         for k in range(_FW_HORIZON - 1, -1, -1):
             y = np.broadcast_to(ys, (3, ys.size)).copy()
@@ -290,9 +295,21 @@ def freeway(env: Any) -> Policy:
             step_value = np.where(scored, 1000.0 - k, value[y])
             step_value = np.where(alive, step_value, -10_000.0 + 100 * k)
             if k == 0:
-                return actions[int(np.argmax(step_value[:, y0]))]  # ties: the first, UP
+                best = int(np.argmax(step_value[:, y0]))  # on ties the first: UP, then NOOP
+                return float(step_value[best, y0]), actions[best]
             value = step_value.max(0)
         raise AssertionError("unreachable")
+
+    def act(obs: np.ndarray, info: dict[str, Any]) -> int:
+        ram = ale.getRAM()
+        y0 = min(int(ram[FREEWAY_CHICKEN_Y]), _FW_SCORE_Y)
+        n = ale.getEpisodeFrameNumber() + t  # (frame, 1): frame t of the plan is episode frame n
+        steps = (n - _FW_PHASE) // _FW_PERIOD - (n[0] - _FW_PHASE) // _FW_PERIOD
+        cars = ram[FREEWAY_CARS].astype(np.int64) + _FW_DIRECTION * steps  # (frame, lane)
+        value, action = plan(y0, cars, _FW_SAFE_X)
+        if value < -5000:  # no way out with the margin: plan with the measured hit range
+            value, action = plan(y0, cars, _FW_HIT_X)
+        return action
 
     return act
 
