@@ -77,7 +77,7 @@ def breakout(env: Any) -> Policy:
     byte for byte that of NOOP), and with no ball it serves. So the serve is what the
     demonstrator does whenever it waits, on a screen with no ball or a ball it is already
     under, and a network that copies it serves too (with NOOP as the idle action FIRE was
-    one action per life, 0.2%). Scores about 350 per game (a random policy: about 2).
+    one action per life, 0.2%). Scores 332-359 per game (a random policy: about 2).
     """
     fire, right, left = _action_ids(env, "FIRE", "RIGHT", "LEFT")
     state = {"x": -1, "y": -1, "score": -1, "stall": 0, "offset": 0, "frame": 1 << 62}
@@ -268,7 +268,7 @@ def freeway(env: Any) -> Policy:
     programming on the chicken's y, with the cars where they will be and each frame checked
     for a hit; it takes the first action of the plan that gets highest (a point is worth
     more than any height) without a hit, preferring UP, then NOOP, then DOWN. Scores 32 per
-    game and is never hit on every seed tried (always UP: about 21-23; random: about 0).
+    game and is never hit on every seed tried (always UP: 20-22; random: 0).
     """
     actions = _action_ids(env, "UP", "NOOP", "DOWN")
     moves = np.array([1, 0, -1])
