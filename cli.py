@@ -52,7 +52,7 @@ def _same_file(a: str, b: str) -> bool:
 
 
 def _print_inspection(
-    summary: dict[str, Any], report: Any, replays: list[Any] | None, console: Any
+    summary: dict[str, Any], report: Any, replays: list[Any] | None, console: Any, quick: bool
 ) -> None:
     """Render `inspect`'s findings with rich: episodes, totals, actions, rewards, checks."""
     from rich import box
@@ -61,10 +61,15 @@ def _print_inspection(
     def num(x: float | None, fmt: str = "{:g}") -> str:
         return "-" if x is None else fmt.format(x)
 
+    made = [
+        f"{name} {summary[key]}"
+        for name, key in (("ale-py", "ale_version"), ("gymnasium", "gymnasium_version"),
+                          ("OpenCV", "opencv_version"))  # fmt: skip
+        if summary.get(key)
+    ]
     head = (
         f"[bold]{summary['file']}[/]: {summary['game']} ({summary['format']} "
-        f"v{summary['format_version']}, {summary['created_by']}, ALE {summary['ale_version']}, "
-        f"gymnasium {summary['gymnasium_version']})"
+        f"v{summary['format_version']}, {', '.join([str(summary['created_by']), *made])})"
     )
     console.print(head, highlight=False)
     table = Table(box=box.SIMPLE_HEAD, pad_edge=False)
@@ -125,6 +130,16 @@ def _print_inspection(
         else f"Validation: [red]{n_err} problem{'s' * (n_err != 1)}[/] (listed on stderr)",
         f"({n_warn} warning{'s' * (n_warn != 1)})" if n_warn else "",
     )
+    if summary["checksums"]:
+        line = "Checksums: Fletcher-32 on every chunk; " + (
+            "the frames were not read (--quick)" if quick else "every chunk was read and checked"
+        )
+    else:
+        line = (
+            f"Checksums: none (format version {summary['format_version']}): damage that still "
+            "decompresses cannot be detected" + ("; frames not read (--quick)" if quick else "")
+        )
+    console.print(line, highlight=False)
     if replays is not None:
         bad = [r for r in replays if r.ok is False]
         skipped = [r for r in replays if r.ok is None]
@@ -149,7 +164,10 @@ def _print_inspection(
 )
 @click.option("--episode", type=int, default=None, help="Episode id for --video.")
 @click.option("--fps", type=float, default=None, help="Video frame rate (default: real time).")
-@click.option("--frames", is_flag=True, help="Also decompress every frame chunk when validating.")
+@click.option(
+    "--quick", is_flag=True, help="Skip reading the frames (checks the small columns only)."
+)
+@click.option("--frames", is_flag=True, hidden=True, help="The default now; kept for old scripts.")
 @one_line_errors
 def inspect(
     path: str,
@@ -159,23 +177,28 @@ def inspect(
     video: str | None,
     episode: int | None,
     fps: float | None,
+    quick: bool,
     frames: bool,
 ) -> None:
     """Validate and summarize a demo file: episodes, totals, actions, rewards.
 
-    Exits 1 when the file is invalid or the replay check finds a difference; problems are
-    listed on stderr, one line each.
+    Reads every chunk of every episode, which verifies the checksums of a version 2 file
+    (--quick skips the frames). Exits 1 when the file is invalid or the replay check finds a
+    difference; problems are listed on stderr, one line each.
     """
     import json
     import sys
 
     from rich.console import Console
 
+    from datasets.provenance import version_warnings
     from datasets.reader import DemoFile
     from datasets.replay_check import replay_check
     from datasets.summary import summarize
     from datasets.validate import validate
 
+    if quick and frames:
+        raise click.UsageError("--quick and --frames contradict each other")
     if video is not None and episode is None:
         raise click.UsageError("--video needs --episode N")
     if episode is not None and video is None:
@@ -191,7 +214,10 @@ def inspect(
 
     err = Console(stderr=True, highlight=False)
     with DemoFile(path, strict=False) as demos:
-        report = validate(demos, frames=frames)
+        drift = version_warnings(path, demos.attrs, demos.settings)
+        for line in drift:
+            click.echo(f"Warning: {line}", err=True)
+        report = validate(demos, frames=not quick)
         summary = summarize(demos, report)
         replays = None
         if replay and report.ok:
@@ -222,12 +248,13 @@ def inspect(
         doc = {
             **summary,
             "validation": report.to_dict(),
+            "version_warnings": drift,
             "replay": None if replays is None else [r.to_dict() for r in replays],
             "outputs": outputs,
         }
         click.echo(json.dumps(doc, indent=2))
     else:
-        _print_inspection(summary, report, replays, Console(highlight=False))
+        _print_inspection(summary, report, replays, Console(highlight=False), quick)
         for key, value in outputs.items():
             where = (
                 value if isinstance(value, str) else f"{value['path']} ({value['frames']} frames)"

@@ -39,7 +39,7 @@ def single_flush(self, episode):
         tmp = f"_writing_{index}"
         if tmp in f:
             del f[tmp]
-        W._write_group(f.create_group(tmp), episode, self.settings)
+        W._write_group(f.create_group(tmp), episode, self.settings, self.version)
         f.move(tmp, episode_name(index))
         f.flush()
     self.next_index = index + 1

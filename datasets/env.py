@@ -45,7 +45,7 @@ class EnvSettings:
 
     kind: str = "atari"
     game: str = "hero"  # ALE ROM id (snake_case) or a gymnasium id such as "CartPole-v1"
-    ale_version: str = "v5"
+    env_version: str = "v5"  # ALE environment version; version 1 files call it ale_version
     frame_skip: int = 4  # action repeat
     full_action_space: bool = True
     repeat_action_probability: float = 0.0  # sticky actions; the paper uses none
@@ -61,10 +61,13 @@ class EnvSettings:
 
     @classmethod
     def from_json(cls, text: str) -> EnvSettings:
-        """Parse settings written by `to_json`; unknown keys are an error."""
+        """Parse settings written by `to_json` (the old name `ale_version` of `env_version`
+        too); unknown keys are an error."""
         data = json.loads(text)
         if not isinstance(data, dict):
             raise ValueError("settings are not a JSON object")
+        if "ale_version" in data and "env_version" not in data:
+            data["env_version"] = data.pop("ale_version")
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - names)
         if unknown:

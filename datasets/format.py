@@ -9,7 +9,9 @@ from typing import Any
 import numpy as np
 
 FORMAT = "dqfd-demos"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # what the writer writes to a new file
+READABLE_VERSIONS = (1, 2)  # 1: no checksums, small columns contiguous; 2: every dataset
+# chunked with HDF5's Fletcher-32 checksum filter, which every HDF5 reader verifies on read
 EPISODE_PREFIX = "episode_"
 
 # Per-step datasets of an episode group and their dtypes. `observations` (and `rgb`) have
@@ -30,13 +32,21 @@ RGB_DTYPE = np.dtype(np.uint8)
 # below); "player_save": Enter in the recorder; "player_quit": Esc or closing its window.
 END_REASONS = ("game_over", "time_limit", "player", "player_save", "player_quit")
 PLAYER_END_REASONS = END_REASONS[2:]
+SEED_RANGE = (-1, 2**63 - 1)  # an episode's reset seed, stored as int64; -1: unknown (imports)
 SOURCE_PREFIXES = ("human-keyboard", "policy:", "import:")
 
-# Chunking and compression: gzip level 1 on chunks of 32 grey frames / 8 RGB screens.
+# Chunking and compression: gzip level 1 on chunks of 32 grey frames / 8 RGB screens; from
+# version 2 each per-step column is one chunk (read in one go) and every chunk has a checksum.
 OBS_CHUNK_ROWS = 32
 RGB_CHUNK_ROWS = 8
+COLUMN_CHUNK_ROWS = 1 << 20  # per-step columns: one chunk up to 2^20 steps (4 MB of int32)
 COMPRESSION = "gzip"
 COMPRESSION_LEVEL = 1
+
+
+def has_checksums(version: int) -> bool:
+    """Whether files of a format version carry a Fletcher-32 checksum on every chunk."""
+    return version >= 2
 
 
 def episode_name(index: int) -> str:

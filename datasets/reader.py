@@ -12,7 +12,14 @@ import h5py
 import numpy as np
 
 from datasets.env import EnvSettings
-from datasets.format import EPISODE_PREFIX, FORMAT, FORMAT_VERSION, STEP_FIELDS, Episode
+from datasets.format import (
+    EPISODE_PREFIX,
+    FORMAT,
+    READABLE_VERSIONS,
+    STEP_FIELDS,
+    Episode,
+    has_checksums,
+)
 
 
 class DemoFileError(Exception):
@@ -110,10 +117,14 @@ class DemoFile:
         if _attr_str(fmt) != FORMAT:
             raise DemoFileError(f"{self.path}: format is {_attr_str(fmt)!r}, expected {FORMAT!r}")
         version = self.h5.attrs.get("format_version")
-        if version is None or int(version) != FORMAT_VERSION:
+        try:
+            self.version = int(version)
+        except (TypeError, ValueError):
+            self.version = -1
+        if self.version not in READABLE_VERSIONS or float(version) != self.version:
             raise DemoFileError(
                 f"{self.path}: format_version {version} is not supported (this tool reads "
-                f"version {FORMAT_VERSION})"
+                f"versions {', '.join(map(str, READABLE_VERSIONS))})"
             )
         try:
             self.settings = EnvSettings.from_json(_attr_str(self.h5.attrs["settings"]))
@@ -179,6 +190,11 @@ class DemoFile:
         return len(self.episodes)
 
     @property
+    def checksums(self) -> bool:
+        """Whether every chunk of the file's datasets carries a Fletcher-32 checksum."""
+        return has_checksums(self.version)
+
+    @property
     def num_transitions(self) -> int:
         return int(self.starts[-1])
 
@@ -195,12 +211,14 @@ class DemoFile:
         """Read the i-th episode (position in `episodes`) fully into memory."""
         info = self.episodes[i]
         g = self.group(i)
-        try:
-            cols = {k: g[k][()] for k in STEP_FIELDS}
-            obs = g["observations"][()]
-            screens = g["rgb"][()] if rgb and "rgb" in g else None
-        except (KeyError, OSError) as e:
-            raise DemoFileError(f"{self.path}: {info.name}: cannot read: {e}") from e
+        names = [*STEP_FIELDS, "observations", *(["rgb"] if rgb and "rgb" in g else [])]
+        data = {}
+        for name in names:
+            try:
+                data[name] = g[name][()]
+            except (KeyError, OSError, RuntimeError) as e:
+                raise DemoFileError(f"{self.path}: {info.name}: {name}: cannot be read: {e}") from e
+        cols, obs, screens = data, data["observations"], data.get("rgb")
         return Episode(
             observations=obs,
             actions=cols["actions"],

@@ -1,8 +1,9 @@
 """Check a demo file against the format (docs/format.md) and report every problem found.
 
 `validate(path_or_demofile)` never stops at the first problem: each one becomes a `Problem`
-naming the file, the episode group and the field. Only the small per-step columns are read;
-frames stay on disk unless `frames=True` asks for every chunk to be decompressed.
+naming the file, the episode group and the field. The small per-step columns are always read
+(in a version 2 file HDF5 verifies each chunk's Fletcher-32 checksum as it reads it); frames
+stay on disk unless `frames=True` asks for every chunk to be read back.
 """
 
 from __future__ import annotations
@@ -24,8 +25,8 @@ from datasets.format import (
     ATARI_OBS_DTYPE,
     END_REASONS,
     EPISODE_PREFIX,
-    OBS_CHUNK_ROWS,
     RGB_DTYPE,
+    SEED_RANGE,
     SOURCE_PREFIXES,
     STEP_FIELDS,
     VECTOR_OBS_DTYPE,
@@ -37,9 +38,11 @@ from datasets.reader import DemoFile, DemoFileError
 REQUIRED_ATTRS = ("settings", "seed", "source", "end_reason", "length", "score")
 OPTIONAL_ATTRS = ("start_time", "duration_s", "speed", "meta")
 ROOT_ATTRS = ("created", "created_by", "ale_version", "gymnasium_version")
+ROOT_ATTRS_V2 = (*ROOT_ATTRS, "opencv_version")  # and rom_md5 for Atari games
 TEMP_PREFIX = "_writing_"  # a group the writer had not finished when it was interrupted
 
 LOG_REWARD_TOLERANCE = 1e-5  # float32 storage of sign(r) * log1p(|r|)
+FRAME_BLOCK_CHUNKS = 16  # frame chunks read at a time when reading every chunk
 
 
 @dataclass(frozen=True)
@@ -91,7 +94,8 @@ def validate(source: DemoFile | str | os.PathLike, frames: bool = False) -> Repo
     """Validate a demo file given as a path or an open `DemoFile`.
 
     A file that cannot be opened at all gives a report with exactly one problem. With
-    `frames=True` every chunk of `observations` and `rgb` is read back (slow on large files).
+    `frames=True` every chunk of `observations` and `rgb` is read back too, which verifies
+    their checksums (version 2) or at least that they decompress (version 1).
     """
     if isinstance(source, DemoFile):
         return _validate_open(source, frames)
@@ -136,6 +140,23 @@ def _num_actions(settings_json: str) -> int:
         env.close()
 
 
+def read_error(e: BaseException) -> str:
+    """What an HDF5 read error means, in one line."""
+    text = str(e).splitlines()[0] if str(e) else type(e).__name__
+    if "filter returned failure" in text:
+        return "damaged data: its checksum or decompression failed"
+    return text
+
+
+def _is_seed(value: Any) -> bool:
+    """An integer (stored as one, or as a float with no fraction) in SEED_RANGE."""
+    if not isinstance(value, (int, np.integer)):
+        value = float(value)
+        if not value.is_integer():
+            return False
+    return SEED_RANGE[0] <= int(value) <= SEED_RANGE[1]
+
+
 def _first(mask: np.ndarray) -> int:
     return int(np.flatnonzero(mask)[0])
 
@@ -160,7 +181,10 @@ class _Checker:
     # --- root ------------------------------------------------------------------------------
     def root(self) -> None:
         attrs = self.demos.h5.attrs
-        for key in ROOT_ATTRS:
+        wanted = ROOT_ATTRS_V2 if self.demos.checksums else ROOT_ATTRS
+        if self.demos.checksums and self.settings.kind == "atari":
+            wanted = (*wanted, "rom_md5")
+        for key in wanted:
             if key not in attrs:
                 self.add(None, key, "root attribute missing", "warning")
         for name in self.demos.h5.keys():  # keys only: a dangling temp group cannot be opened
@@ -224,7 +248,7 @@ class _Checker:
             if reason not in END_REASONS:
                 self.add(name, "end_reason", f"{reason!r} is not one of {', '.join(END_REASONS)}")
         for key, check, what in (
-            ("seed", lambda v: float(v) == int(v), "an integer"),
+            ("seed", _is_seed, f"an integer in {SEED_RANGE[0]}..{SEED_RANGE[1]}"),
             ("length", lambda v: float(v) == int(v) and int(v) >= 1, "a positive integer"),
             ("score", lambda v: math.isfinite(float(v)), "a finite number"),
             ("duration_s", lambda v: math.isfinite(float(v)) and float(v) >= 0, "a number >= 0"),
@@ -261,6 +285,7 @@ class _Checker:
                 self.add(name, key, f"shape {d.shape}, expected one value per step")
                 continue
             lengths[key] = d.shape[0]
+            self.checksum(name, key, d)
             if d.dtype != dtype:
                 self.add(name, key, f"dtype {d.dtype}, expected {dtype}")
             else:
@@ -279,6 +304,7 @@ class _Checker:
                 want_dtype = VECTOR_OBS_DTYPE
                 ok_shape = obs.ndim == 2
                 want_shape = "(N+1, features)"
+            self.checksum(name, "observations", obs)
             if obs.dtype != want_dtype:
                 self.add(name, "observations", f"dtype {obs.dtype}, expected {want_dtype}")
             if not ok_shape:
@@ -290,6 +316,7 @@ class _Checker:
             if not isinstance(rgb, h5py.Dataset):
                 self.add(name, "rgb", "is a group, not a dataset")
             else:
+                self.checksum(name, "rgb", rgb)
                 if rgb.dtype != RGB_DTYPE:
                     self.add(name, "rgb", f"dtype {rgb.dtype}, expected {RGB_DTYPE}")
                 if rgb.ndim != 4 or rgb.shape[-1] != 3:
@@ -324,29 +351,53 @@ class _Checker:
             good.clear()
         if self.frames:
             for key in frame_rows:
-                self.read_frames(name, g[key], settings)
+                self.read_frames(name, g, key)
         return n, good
 
-    def read_frames(self, name: str, d: h5py.Dataset, settings: EnvSettings) -> None:
-        """Decompress every chunk of a frame dataset; vector observations must be finite."""
-        rows = d.chunks[0] if d.chunks else OBS_CHUNK_ROWS
-        for start in range(0, d.shape[0], rows):
+    def checksum(self, name: str, key: str, d: h5py.Dataset) -> None:
+        """A version 2 dataset should carry the Fletcher-32 filter (one written by other tools
+        may not: it reads, but damage to it cannot be detected)."""
+        if self.demos.checksums and not d.fletcher32:
+            self.add(name, key, "no Fletcher-32 checksum: damage cannot be detected", "warning")
+
+    def read_frames(self, name: str, g: h5py.Group, key: str) -> None:
+        """Read every chunk of a frame dataset: report the chunks that cannot be read (a
+        checksum or decompression failure) and non-finite vector observations."""
+        d = g[key]
+        rows = d.chunks[0] if d.chunks else d.shape[0]
+        step = rows * FRAME_BLOCK_CHUNKS
+        bad: list[tuple[int, str]] = []
+        non_finite = None
+        for start in range(0, d.shape[0], step):
             try:
-                block = d[start : start + rows]
-            except (OSError, RuntimeError, ValueError) as e:
-                self.add(name, d.name.split("/")[-1], f"rows {start}..: cannot be read: {e}")
-                return
-            if block.dtype.kind == "f" and not np.all(np.isfinite(block)):
-                self.add(name, d.name.split("/")[-1], f"non-finite values in rows {start}..")
-                return
+                blocks = [d[start : start + step]]
+            except (OSError, RuntimeError, ValueError):  # find the chunks that fail
+                blocks = []
+                for a in range(start, min(start + step, d.shape[0]), rows):
+                    try:
+                        blocks.append(d[a : a + rows])
+                    except (OSError, RuntimeError, ValueError) as e:
+                        bad.append((a, read_error(e)))
+            if non_finite is None and d.dtype.kind == "f":
+                for block in blocks:
+                    if not np.all(np.isfinite(block)):
+                        non_finite = start
+                        break
+        if bad:
+            (a, why), more = bad[0], len(bad) - 1
+            rest = f" and {more} more chunk{'s' * (more != 1)}" if more else ""
+            self.add(name, key, f"rows {a}..{a + rows - 1}{rest} cannot be read ({why})")
+        if non_finite is not None:
+            self.add(name, key, f"non-finite values in rows {non_finite}..")
 
     def values(self, name: str, g: h5py.Group, n: int, good: set[str]) -> None:
         """Check the per-step values of the columns whose dtype and length are right."""
-        try:
-            cols = {key: self.columns[key][()] for key in good}
-        except (OSError, RuntimeError) as e:
-            self.add(name, "datasets", f"cannot be read: {e}")
-            return
+        cols = {}
+        for key in sorted(good):
+            try:
+                cols[key] = self.columns[key][()]
+            except (OSError, RuntimeError) as e:
+                self.add(name, key, f"cannot be read ({read_error(e)})")
         if "actions" in cols:
             settings_json = str(_attr(g.attrs.get("settings", self.settings.to_json())))
             try:

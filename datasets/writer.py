@@ -16,39 +16,27 @@ import numpy as np
 
 from datasets.env import EnvSettings, log_reward
 from datasets.format import (
+    COLUMN_CHUNK_ROWS,
     COMPRESSION,
     COMPRESSION_LEVEL,
     END_REASONS,
     FORMAT,
     FORMAT_VERSION,
     OBS_CHUNK_ROWS,
+    READABLE_VERSIONS,
     RGB_CHUNK_ROWS,
+    SEED_RANGE,
     STEP_FIELDS,
     Episode,
     episode_name,
+    has_checksums,
     now_iso,
 )
+from datasets.provenance import tool_versions
 
 
 class SettingsMismatchError(ValueError):
     """Appending to a file whose environment settings differ."""
-
-
-def tool_versions() -> dict[str, str]:
-    """Versions of this tool, ALE and gymnasium, stored at the root of every file."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    def v(name: str) -> str:
-        try:
-            return version(name)
-        except PackageNotFoundError:
-            return "unknown"
-
-    return {
-        "created_by": f"dqfd {v('dqfd')}",
-        "ale_version": v("ale-py"),
-        "gymnasium_version": v("gymnasium"),
-    }
 
 
 class DemoWriter:
@@ -56,11 +44,17 @@ class DemoWriter:
 
     Appending to a file with other settings raises SettingsMismatchError naming the fields;
     a file of another format raises the reader's DemoFileError. Nothing is written then.
+    Episodes appended to a file are written in that file's format version (a version 1 file
+    stays version 1, without checksums); `version` is the version of a new file.
     """
 
-    def __init__(self, path: str | os.PathLike, settings: EnvSettings):
+    def __init__(
+        self, path: str | os.PathLike, settings: EnvSettings, *, version: int = FORMAT_VERSION
+    ):
         from datasets.reader import DemoFile  # checks an existing file before we touch it
 
+        if version not in READABLE_VERSIONS:
+            raise ValueError(f"format version {version} cannot be written")
         self.path = Path(path)
         self.settings = settings
         self.appending = self.path.exists()
@@ -72,16 +66,18 @@ class DemoWriter:
                         f"{self.path}: settings differ from the file's ({'; '.join(diff)})"
                     )
                 self.next_index = existing.next_index
+                self.version = existing.version
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             with h5py.File(self.path, "w") as f:
                 f.attrs["format"] = FORMAT
-                f.attrs["format_version"] = FORMAT_VERSION
-                f.attrs["settings"] = settings.to_json()
+                f.attrs["format_version"] = version
+                f.attrs["settings"] = settings_json(settings, version)
                 f.attrs["created"] = now_iso()
-                for key, value in tool_versions().items():
+                for key, value in tool_versions(settings).items():
                     f.attrs[key] = value
             self.next_index = 0
+            self.version = version
 
     def write(self, episode: Episode) -> int:
         """Write one finished episode as a new group; returns its index."""
@@ -97,7 +93,7 @@ class DemoWriter:
                     n += 1
                     tmp = f"_writing_{index}.{n}"
             g = f.create_group(tmp)
-            _write_group(g, episode, self.settings)
+            _write_group(g, episode, self.settings, self.version)
             # Two flushes: the group's space is recorded while it still has a name readers
             # ignore, so a kill in the first flush cannot leave `episode_<i>` pointing past
             # the end of the file (seen in 4 of 600 random kills with a single flush).
@@ -113,6 +109,9 @@ def check_episode(ep: Episode, settings: EnvSettings) -> None:
     n = ep.length
     if n < 1:
         raise ValueError("an episode needs at least one step")
+    lo, hi = SEED_RANGE
+    if not isinstance(ep.seed, (int, np.integer)) or not lo <= int(ep.seed) <= hi:
+        raise ValueError(f"seed {ep.seed!r} is not an integer in {lo}..{hi}")
     if len(ep.observations) != n + 1:
         raise ValueError(f"observations have {len(ep.observations)} rows, expected {n + 1}")
     for name in ("rewards", "terminations", "truncations", "lives"):
@@ -130,25 +129,38 @@ def check_episode(ep: Episode, settings: EnvSettings) -> None:
         raise ValueError(f"rgb has {len(ep.rgb)} rows, expected {n + 1}")
 
 
-def _write_group(g: h5py.Group, ep: Episode, settings: EnvSettings) -> None:
+def settings_json(settings: EnvSettings, version: int) -> str:
+    """The settings as a file of `version` stores them (version 1 names env_version
+    `ale_version`)."""
+    if version >= 2:
+        return settings.to_json()
+    data = json.loads(settings.to_json())
+    data["ale_version"] = data.pop("env_version")
+    return json.dumps(data, sort_keys=True)
+
+
+def _write_group(g: h5py.Group, ep: Episode, settings: EnvSettings, version: int) -> None:
+    """The datasets and attributes of one episode. From format version 2 every dataset is
+    chunked with the Fletcher-32 checksum filter; in version 1 the small columns are
+    contiguous and nothing has a checksum."""
+    checksums = has_checksums(version)
+
+    def put(name: str, data: np.ndarray, rows: int, compress: bool) -> None:
+        chunked = compress or checksums
+        g.create_dataset(
+            name,
+            data=data,
+            chunks=(min(rows, len(data)), *data.shape[1:]) if chunked else None,
+            compression=COMPRESSION if compress else None,
+            compression_opts=COMPRESSION_LEVEL if compress else None,
+            fletcher32=checksums,
+        )
+
     obs_dtype = np.uint8 if settings.kind == "atari" else np.float32
     obs = np.ascontiguousarray(ep.observations, dtype=obs_dtype)
-    g.create_dataset(
-        "observations",
-        data=obs,
-        chunks=(min(OBS_CHUNK_ROWS, len(obs)), *obs.shape[1:]),
-        compression=COMPRESSION,
-        compression_opts=COMPRESSION_LEVEL,
-    )
+    put("observations", obs, OBS_CHUNK_ROWS, True)
     if ep.rgb is not None:
-        rgb = np.ascontiguousarray(ep.rgb, dtype=np.uint8)
-        g.create_dataset(
-            "rgb",
-            data=rgb,
-            chunks=(min(RGB_CHUNK_ROWS, len(rgb)), *rgb.shape[1:]),
-            compression=COMPRESSION,
-            compression_opts=COMPRESSION_LEVEL,
-        )
+        put("rgb", np.ascontiguousarray(ep.rgb, dtype=np.uint8), RGB_CHUNK_ROWS, True)
     columns = {
         "actions": ep.actions,
         "rewards": ep.rewards,
@@ -158,8 +170,8 @@ def _write_group(g: h5py.Group, ep: Episode, settings: EnvSettings) -> None:
         "lives": ep.lives,
     }
     for name, dtype in STEP_FIELDS.items():
-        g.create_dataset(name, data=np.asarray(columns[name], dtype=dtype))
-    g.attrs["settings"] = settings.to_json()
+        put(name, np.asarray(columns[name], dtype=dtype), COLUMN_CHUNK_ROWS, False)
+    g.attrs["settings"] = settings_json(settings, version)
     g.attrs["seed"] = int(ep.seed)
     g.attrs["source"] = ep.source
     g.attrs["start_time"] = ep.start_time

@@ -42,15 +42,22 @@ def assert_same_episode(a: Episode, b: Episode) -> None:
         assert getattr(a, name) == getattr(b, name), name
 
 
+def ale_rom(game: str) -> bytes:
+    from ale_py import roms
+
+    return Path(roms.get_rom_path(game)).read_bytes()
+
+
 def test_round_trip_of_every_field(tmp_path: Path) -> None:
     rewards = [-3.0, 0.0, 1.0, 10.0, 0.5, 0.0, -0.25, 2.0]
     ep = synthetic_episode(8, seed=4, rewards=rewards, rgb=True, end_reason="time_limit")
     ep.speed = 0.5
     path = write_synthetic(tmp_path / "d.h5", [ep])
     with DemoFile(path) as demos:
-        assert demos.attrs["format"] == FORMAT and int(demos.attrs["format_version"]) == 1
-        for key in ("created", "created_by", "ale_version", "gymnasium_version"):
+        assert demos.attrs["format"] == FORMAT and int(demos.attrs["format_version"]) == 2
+        for key in ("created", "created_by", "ale_version", "gymnasium_version", "opencv_version"):
             assert demos.attrs[key]
+        assert demos.attrs["rom_md5"] == hashlib.md5(ale_rom("breakout")).hexdigest()
         assert demos.attrs["created_by"].startswith("dqfd ")
         assert demos.settings == SETTINGS
         (info,) = demos.episodes
@@ -64,6 +71,9 @@ def test_round_trip_of_every_field(tmp_path: Path) -> None:
         np.testing.assert_allclose(g["log_rewards"][()], expected, rtol=1e-6)
         for name, dtype in STEP_FIELDS.items():
             assert g[name].dtype == dtype and g[name].shape == (8,)
+            assert g[name].chunks == (8,) and g[name].compression is None  # one chunk, raw
+        for name in g:
+            assert g[name].fletcher32, name  # a checksum on every chunk of every dataset
         assert g["observations"].chunks == (9, 84, 84)  # min(32, rows)
         assert g["observations"].compression == "gzip"
         assert g["observations"].compression_opts == 1
