@@ -426,6 +426,22 @@ def _config_options(fn: Callable[..., Any]) -> Callable[..., Any]:
     return fn
 
 
+def _warn_versions(path: str | None) -> None:
+    """Print a warning line for each package whose version differs from the demo file's."""
+    from datasets.provenance import version_warnings
+    from datasets.reader import DemoFile, DemoFileError
+
+    if path is None:
+        return
+    try:
+        with DemoFile(path, strict=False) as demos:
+            lines = version_warnings(path, demos.attrs, demos.settings)
+    except DemoFileError:
+        return  # the loader reports what is wrong with the file
+    for line in lines:
+        click.echo(f"Warning: {line}", err=True)
+
+
 def _resume_conflicts(
     meta: dict[str, Any], preset: str | None, demos: str | None, overrides: dict[str, Any]
 ) -> list[str]:
@@ -528,6 +544,7 @@ def train(
         if conflicts:
             raise click.ClickException(f"--resume {resume_dir}: {conflicts[0]}")
         changes = {k: v for k, v in overrides.items() if k in RESUME_CHANGES}
+        _warn_versions(meta.get("demos") if meta["config"].get("use_demos", True) else None)
         result = resume(resume_dir, device=dev, progress=not quiet, changes=changes)
     else:
         from dqfd.config import preset as make_preset
@@ -538,6 +555,7 @@ def train(
         if cfg.needs_demos and demos is None:
             raise click.ClickException(f"preset {name} needs demos: give --demos FILE")
         out = out or f"runs/{name}-{cfg.seed}"
+        _warn_versions(demos if cfg.use_demos else None)
         result = run_training(cfg, out, demos, device=dev, preset=name, progress=not quiet)
     n = len(result.returns)
     tail = f", mean return {sum(result.returns) / n:.1f} over {n} episodes" if n else ""

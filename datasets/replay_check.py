@@ -1,9 +1,10 @@
 """Replay check: re-run every episode's actions from its seed through the environment factory
 and report the first step where the file and the environment disagree.
 
-A file passes when, for every episode, the reset observation, each reward, each observation
-and each terminal flag are the ones the environment produces. The file is opened read-only
-and frames are read a block at a time, so any file size works.
+A file passes when, for every episode, the reset observation, each reward, each observation,
+each lives count and each terminal flag are the ones the environment produces. The file is
+opened read-only and frames are read a block at a time, so any file size works; a part of the
+file that cannot be read fails its episode, naming the file, the dataset and the rows.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 
 from datasets.env import make_env
 from datasets.reader import DemoFile
+from datasets.validate import read_error
 
 BLOCK_ROWS = 512  # observation rows read from the file at a time
 
@@ -28,8 +30,9 @@ class ReplayResult:
 
     On a mismatch, `step` is the action index whose outcome differs (-1: the reset
     observation), `field` the dataset and `index` its row (observations row = step + 1).
-    `ok` is None for an episode that cannot be replayed (no seed: imported), with `detail`
-    saying why.
+    When part of the episode cannot be read, `ok` is False, `step` None and `detail` names the
+    file and rows. `ok` is None for an episode that cannot be replayed (no seed: imported),
+    with `detail` saying why.
     """
 
     episode: str
@@ -46,6 +49,8 @@ class ReplayResult:
             return f"{self.episode}: replay matches ({self.steps} steps)"
         if self.ok is None:
             return f"{self.episode}: not replayed: {self.detail}"
+        if self.step is None:
+            return f"{self.episode}: {self.field}: {self.detail}"
         where = f"{self.field}[{self.index}]"
         return f"{self.episode}: replay differs at step {self.step}: {where} {self.detail}"
 
@@ -62,18 +67,37 @@ def _frame_diff(stored: np.ndarray, actual: np.ndarray) -> str | None:
     return f"{int(differ.sum())} of {differ.size} values differ"
 
 
+class _Unreadable(Exception):
+    """Part of an episode that cannot be read: `field` and, for frames, the first row."""
+
+    def __init__(self, field: str, rows: str, cause: BaseException):
+        super().__init__(f"{field} {rows}: {read_error(cause)}")
+        self.field, self.rows, self.cause = field, rows, cause
+
+
+def _column(g: Any, name: str) -> np.ndarray:
+    try:
+        return g[name][()]
+    except (KeyError, OSError, RuntimeError) as e:
+        raise _Unreadable(name, "", e) from e
+
+
 class _Rows:
     """Sequential reader of a frame dataset in blocks."""
 
-    def __init__(self, dataset: Any):
-        self.d = dataset
+    def __init__(self, dataset: Any, name: str):
+        self.d, self.name = dataset, name
         self.start = 0
         self.block = dataset[0:0]
 
     def __getitem__(self, i: int) -> np.ndarray:
         if not self.start <= i < self.start + len(self.block):
             self.start = i
-            self.block = self.d[i : i + BLOCK_ROWS]
+            try:
+                self.block = self.d[i : i + BLOCK_ROWS]
+            except (OSError, RuntimeError, ValueError) as e:
+                last = min(i + BLOCK_ROWS, self.d.shape[0]) - 1
+                raise _Unreadable(self.name, f"rows {i}..{last}", e) from e
         return self.block[i - self.start]
 
 
@@ -85,14 +109,25 @@ def replay_episode(
     if info.seed < 0:
         reason = f"no reset seed (source {info.source}), so it cannot be replayed"
         return ReplayResult(info.name, info.length, 0, None, detail=reason)
+    try:
+        return _replay(demos, i, env, progress)
+    except _Unreadable as e:
+        where = f" ({e.rows})" if e.rows else ""
+        detail = f"cannot be read from {demos.path}{where}: {read_error(e.cause)}"
+        return ReplayResult(info.name, info.length, 0, False, None, e.field, None, detail)
+
+
+def _replay(
+    demos: DemoFile, i: int, env: Any, progress: Callable[[int], None] | None
+) -> ReplayResult:
+    info = demos.episodes[i]
     g = demos.group(i)
-    actions = g["actions"][()]
-    rewards = g["rewards"][()]
-    terms = g["terminations"][()]
-    truncs = g["truncations"][()]
+    actions, rewards, terms, truncs, lives = (
+        _column(g, k) for k in ("actions", "rewards", "terminations", "truncations", "lives")
+    )
     n = len(actions)
-    screens = _Rows(g["rgb"]) if info.has_rgb else None
-    obs_rows = _Rows(g["observations"])
+    screens = _Rows(g["rgb"], "rgb") if info.has_rgb else None
+    obs_rows = _Rows(g["observations"], "observations")
     env = env if env is not None else make_env(info.settings, keep_rgb=info.has_rgb)
 
     def fail(step: int, field: str, index: int, detail: str) -> ReplayResult:
@@ -120,6 +155,14 @@ def replay_episode(
             diff = _frame_diff(screens[t + 1], env_info["rgb"])
             if diff:
                 return fail(t, "rgb", t + 1, diff)
+        if int(env_info.get("lives", 0)) != int(lives[t]):
+            return fail(
+                t,
+                "lives",
+                t,
+                f"is {int(lives[t])} in the file, {int(env_info.get('lives', 0))} "
+                "from the environment",
+            )
         if bool(terminated) != bool(terms[t]):
             return fail(
                 t,

@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import REPO
+from conftest import REPO, write_demos
 from synthetic import SETTINGS, synthetic_episode, write_synthetic
 
 from cli import main
@@ -169,3 +169,70 @@ def test_seeds_the_writer_accepts_are_the_seeds_the_validator_accepts(tmp_path: 
         with pytest.raises(ValueError, match=f"seed {seed} is not an integer in -1.."):
             writer.write(ep)
     assert sha256(path) == digest  # refused before the file was opened: no _writing_ group
+
+
+@pytest.fixture(scope="module")
+def real(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Two 40-step random Breakout episodes (5 lives all along)."""
+    return write_demos(tmp_path_factory.mktemp("real") / "breakout.h5", max_steps=40)
+
+
+def test_replay_compares_lives(real: Path, tmp_path: Path) -> None:
+    path = tmp_path / "lives.h5"
+    shutil.copy(real, path)
+    with h5py.File(path, "a") as f:
+        assert f["episode_1/lives"][12] == 5
+        f["episode_1/lives"][12] = 4  # well formed, but not what the game said
+    assert validate(path, frames=True).ok
+    r = replay_check(path)[1]
+    assert (r.ok, r.step, r.field, r.index) == (False, 12, "lives", 12)
+    code, out, _ = inspect(str(path), "--replay")
+    assert code == 1
+    out = " ".join(out.split())  # rich wraps long lines
+    assert "episode_1: replay differs at step 12: lives[12] is 4 in the file, 5 from the" in out
+
+
+def test_replay_read_errors_name_the_file_and_episode(real: Path, tmp_path: Path) -> None:
+    path = tmp_path / "damaged.h5"
+    shutil.copy(real, path)
+    damage(path, "episode_1/observations", 1, zero_64k)
+    digest = sha256(path)
+    code, out, err = inspect(str(path), "--quick", "--replay")
+    assert code == 1 and "Traceback" not in err
+    out = " ".join(out.split())  # rich wraps long lines
+    assert (
+        f"Replay check: episode_1: observations: cannot be read from {path} (rows 0..40): "
+        "damaged data: its checksum or decompression failed" in out
+    )
+    assert sha256(path) == digest
+
+
+def test_version_differences_warn_one_line_each(copy: Path, tmp_path: Path) -> None:
+    from datasets.provenance import tool_versions
+
+    now = tool_versions(SETTINGS)
+    with h5py.File(copy, "a") as f:
+        f.attrs["ale_version"] = "0.9.0"
+        f.attrs["opencv_version"] = "4.0.0"
+        f.attrs["rom_md5"] = "0" * 32
+    expected = [
+        f"Warning: {copy}: written with ale-py 0.9.0, running ale-py {now['ale_version']}; "
+        "replays may differ",
+        f"Warning: {copy}: written with opencv 4.0.0, running opencv {now['opencv_version']}; "
+        "replays may differ",
+        f"Warning: {copy}: written with the breakout ROM of MD5 {'0' * 32}, the installed ROM's "
+        f"MD5 is {now['rom_md5']}; replays may differ",
+    ]
+    for flags in ([], ["--replay", "--quick"]):
+        code, out, err = inspect(str(copy), *flags)
+        assert [line for line in err.splitlines() if line.startswith("Warning:")] == expected
+        assert "Validation: OK" in out
+    code, out, _ = inspect(str(copy), "--json")
+    assert code == 0 and json.loads(out)["version_warnings"] == [w[9:] for w in expected]
+    result = CliRunner().invoke(
+        main,
+        ["train", "--demos", str(copy), "--out", str(tmp_path / "run"), "--quiet",
+         "--pretrain-updates", "1", "--steps", "0", "--batch-size", "2", "--replay-capacity", "20"],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert [line for line in result.stderr.splitlines() if line.startswith("Warning:")] == expected
