@@ -3,7 +3,7 @@
 A checkpoint holds the whole buffer. torch.save pickles a numpy array through copies of its
 bytes (protocol 2 also stores bytes as latin-1 text, 1.5x their size for random frames), while
 it writes a tensor's memory as it is; `dqfd.train` therefore saves the buffer's arrays as
-tensors that share their memory (`_as_tensors`) and loads them memory-mapped. Each method
+tensors that share their memory (`as_tensors`) and loads them memory-mapped. Each method
 runs in its own process on a buffer of `--transitions` synthetic 84x84 Atari transitions, so
 each peak of resident memory is its own.
 
@@ -29,8 +29,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.bench_replay import fill, rss_bytes  # noqa: E402
 from benchmarks.machine import describe  # noqa: E402
+from dqfd.checkpoint import as_arrays, as_tensors  # noqa: E402
 from dqfd.replay import PrioritizedReplay  # noqa: E402
-from dqfd.train import _as_arrays, _as_tensors, read_checkpoint  # noqa: E402
+from dqfd.train import read_checkpoint  # noqa: E402
 
 METHODS = {
     "pickled arrays": "torch.save of the state with numpy arrays, torch.load",
@@ -58,13 +59,13 @@ def worker(method: str, n: int, seed: int, path: Path) -> dict:
     t0 = time.perf_counter()
     data = {"format": "dqfd-checkpoint", "replay": state}
     if method == "tensors (dqfd)":
-        data["replay"] = _as_tensors(state)
+        data["replay"] = as_tensors(state)
     torch.save(data, path)
     save_s = time.perf_counter() - t0
     save_peak = peak_rss()
     t0 = time.perf_counter()
     if method == "tensors (dqfd)":
-        replay.load_state_dict(_as_arrays(read_checkpoint(path)["replay"]))
+        replay.load_state_dict(as_arrays(read_checkpoint(path)["replay"]))
     else:
         replay.load_state_dict(torch.load(path, weights_only=False)["replay"])
     load_s = time.perf_counter() - t0

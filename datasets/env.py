@@ -158,9 +158,12 @@ class AtariEnv(gym.Env):
     """An ALE game with the paper's preprocessing, written out so each emulator frame is visible.
 
     Per agent step the action is repeated `frame_skip` times; the observation is the max over
-    the last two emulator frames in greyscale, resized to `frame_size` with OpenCV's INTER_AREA
-    (the same bytes as gymnasium's AtariPreprocessing). `reset(seed=s)` seeds the emulator and
-    the number of no-op starts (1..noop_max) exactly as gymnasium's wrapper does.
+    the last two emulator frames of ALE's grey screen, resized to `frame_size` with OpenCV's
+    INTER_AREA. When the game ends partway through a step's repeats, the final frame is pooled
+    with the previous step's last frame (gymnasium's AtariPreprocessing returns a stale frame
+    there; every other observation has its bytes). `reset(seed=s)` seeds the emulator and draws
+    the number of no-op starts (1..noop_max) as AtariPreprocessing does; docs/format.md says
+    every step of this in terms of plain gymnasium.
 
     `on_frame`, when set, is called with the RGB screen after every emulator frame (the
     recorder draws it). `info` carries `lives`, `frame` (emulator frames this episode) and,
@@ -244,7 +247,8 @@ class AtariEnv(gym.Env):
             terminated = self.ale.game_over(with_truncation=False)
             truncated = self.ale.game_truncated()
             if terminated or truncated:
-                # The screen at a terminal frame: pool it with the frame before.
+                # The game ended partway through the repeats: pool the final screen with the
+                # previous step's last frame (still in _buf[0]), not with a stale pair.
                 self._buf[1] = self._buf[0]
                 self.ale.getScreenGrayscale(self._buf[0])
                 break

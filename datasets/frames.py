@@ -9,9 +9,10 @@ import numpy as np
 def pool_and_resize(
     previous: np.ndarray, last: np.ndarray, size: int, max_pool: bool = True
 ) -> np.ndarray:
-    """The agent's frame: max of two grey emulator screens, resized with INTER_AREA.
+    """The agent's frame: max of two grey emulator screens, resized with OpenCV's INTER_AREA.
 
-    The same bytes as gymnasium's AtariPreprocessing for the same screens.
+    For the same two screens this is what gymnasium's AtariPreprocessing computes (which
+    screens a step pools is `datasets.env.AtariEnv`'s business; see docs/format.md).
     """
     screen = np.maximum(previous, last) if max_pool else last
     return cv2.resize(screen, (size, size), interpolation=cv2.INTER_AREA)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,6 +14,7 @@ import torch
 from datasets.env import EnvSettings, make_env
 from datasets.episode import Policy, rollout
 from dqfd.agent import FrameStack
+from dqfd.checkpoint import load_verified, require_finite
 from dqfd.config import Config
 from dqfd.network import build_network
 from dqfd.precision import ComputeCopy, resolve_precision
@@ -34,16 +36,14 @@ def load_network(
     `precision` (default: the run's; bf16 gives a `dqfd.precision.ComputeCopy` of the float32
     weights, which takes uint8 frames)."""
     p = _model_file(path)
-    try:
-        # mapped: a checkpoint's replay buffer (GBs) is never read, only its network
-        data = torch.load(p, map_location="cpu", weights_only=False, mmap=True)
-    except Exception as e:  # a damaged or foreign file
-        raise ValueError(f"{p}: not a readable model ({type(e).__name__}: {e})") from None
-    if not isinstance(data, dict) or data.get("format") not in ("dqfd-model", "dqfd-checkpoint"):
-        raise ValueError(f"{p}: not a dqfd model or checkpoint")
+    # verified against its checksums, then mapped: of a checkpoint only the network is read
+    formats = ("dqfd-model", "dqfd-checkpoint")
+    data = load_verified(p, formats, "model", "model or checkpoint")
     cfg = Config.from_dict(data["config"])
     settings = EnvSettings.from_json(data["settings"])
+    _check_run_config(p, settings)
     weights = data["online"] if data["format"] == "dqfd-model" else data["agent"]["online"]
+    require_finite(weights, p, "the network")
     env = make_env(settings)
     obs_shape = tuple(env.observation_space.shape)
     shape = (cfg.frame_stack, *obs_shape) if len(obs_shape) == 2 else obs_shape
@@ -57,6 +57,22 @@ def load_network(
     if chosen == "bf16":
         net = ComputeCopy(net).net.eval()
     return net, cfg, settings
+
+
+def _check_run_config(path: Path, settings: EnvSettings) -> None:
+    """A model inside a run directory must be for the game its config.json names."""
+    config = path.parent / "config.json"
+    if not config.exists():
+        return
+    try:
+        run = EnvSettings.from_json(json.loads(config.read_text())["settings"])
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{config}: not a readable run config ({e})") from None
+    if run.game != settings.game or run.kind != settings.kind:
+        raise ValueError(
+            f"{path}: a network for {settings.display_name}, but {config} says the run is "
+            f"{run.display_name}; the model does not belong to this run"
+        )
 
 
 class NetworkPolicy:

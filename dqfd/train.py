@@ -27,6 +27,15 @@ import torch
 
 from datasets.env import EnvSettings, log_reward, make_env, resolve_game, settings_for
 from dqfd.agent import Agent, FrameStack, state_shape
+from dqfd.checkpoint import (
+    CheckpointError,
+    as_arrays,
+    as_tensors,
+    atomic_save,
+    load_verified,
+    nonfinite,
+    require_finite,
+)
 from dqfd.config import Config
 from dqfd.precision import resolve_precision
 from dqfd.runlog import ProgressDisplay, RunDir
@@ -169,6 +178,11 @@ class Trainer:
             cfg.batch_size, self.beta(), demo_count=cfg.demo_per_batch if mixed else None
         )
         td, parts = self.agent.update(batch)
+        if not np.isfinite(td).all():  # stop before a diverged state reaches a checkpoint
+            raise CheckpointError(
+                f"training diverged at update {self.updates}: the TD errors are not finite; "
+                f"{self.run.checkpoint_path} is left as it was"
+            )
         self.replay.update_priorities(batch.indices, td)
         w = self.window
         w["n"] += 1
@@ -311,16 +325,22 @@ class Trainer:
             "config": self.cfg.to_dict(),
             "settings": self.settings.to_json(),
             "agent": self.agent.state_dict(),
-            "replay": _as_tensors(self.replay.state_dict()),
+            "replay": as_tensors(self.replay.state_dict()),
             "trainer": self.trainer_state(),
             "torch_rng": torch.get_rng_state(),
         }
-        _atomic_save(data, self.run.checkpoint_path)
+        bad = nonfinite(data["agent"])
+        if bad is not None:  # never replace a good checkpoint with a diverged state
+            raise CheckpointError(
+                f"training diverged by update {self.updates}: NaN or infinity in {bad}; "
+                f"{self.run.checkpoint_path} is left as it was"
+            )
+        atomic_save(data, self.run.checkpoint_path)
         self.save_model()
         self.run.flush()
 
     def save_model(self) -> None:
-        _atomic_save(
+        atomic_save(
             {
                 "format": "dqfd-model",
                 "config": self.cfg.to_dict(),
@@ -336,7 +356,7 @@ class Trainer:
 
     def load_checkpoint(self, data: dict[str, Any]) -> None:
         self.agent.load_state_dict(data["agent"])
-        self.replay.load_state_dict(_as_arrays(data["replay"]))
+        self.replay.load_state_dict(as_arrays(data["replay"]))
         t = data["trainer"]
         self.steps, self.episodes = int(t["steps"]), int(t["episodes"])
         self.returns = list(t["returns"])
@@ -351,35 +371,10 @@ class Trainer:
         self.replay_running_episode()
 
 
-def _as_tensors(d: dict[str, Any]) -> dict[str, Any]:
-    """numpy arrays as tensors sharing their memory: torch.save writes a tensor's bytes as they
-    are, but pickles an array through a copy (1.5x bigger on disk, several copies in memory)."""
-    return {k: torch.from_numpy(v) if isinstance(v, np.ndarray) else v for k, v in d.items()}
-
-
-def _as_arrays(d: dict[str, Any]) -> dict[str, Any]:
-    """`_as_tensors` undone (checkpoints that hold arrays pass through)."""
-    return {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in d.items()}
-
-
-def _atomic_save(data: dict[str, Any], path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(data, tmp)
-    os.replace(tmp, path)
-
-
 def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """A checkpoint written by `Trainer.save_checkpoint`; ValueError names what is wrong."""
-    p = Path(path)
-    try:
-        data = torch.load(p, map_location="cpu", weights_only=False, mmap=True)
-    except FileNotFoundError:
-        raise ValueError(f"{p}: no such checkpoint") from None
-    except Exception as e:  # a damaged or foreign file
-        raise ValueError(f"{p}: not a readable checkpoint ({type(e).__name__}: {e})") from None
-    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{p}: not a dqfd training checkpoint")
-    return data
+    """A checkpoint written by `Trainer.save_checkpoint`, verified against its checksums;
+    ValueError names what is wrong."""
+    return load_verified(path, (CHECKPOINT_FORMAT,), "checkpoint", "training checkpoint")
 
 
 def _meta(cfg: Config, settings: EnvSettings, demos: str | None, preset: str) -> dict[str, Any]:
@@ -498,6 +493,7 @@ def resume(
     saved = Config.from_dict(meta["config"])
     settings = EnvSettings.from_json(meta["settings"])
     data = read_checkpoint(run.checkpoint_path)
+    require_finite(data["agent"], run.checkpoint_path, "the network or optimizer state")
     cfg = Config.from_dict(data["config"])  # the config the saved state was trained with
     if saved.replace(**{k: getattr(cfg, k) for k in RESUME_CHANGES}) != cfg:
         raise ValueError(f"{run.checkpoint_path}: config differs from {run.config_path}")

@@ -1,0 +1,115 @@
+"""Checkpoint and model files: written atomically and verified, read only when intact and finite.
+
+`torch.save` writes a zip archive that stores a CRC-32 of every entry (each tensor's bytes and
+the pickled rest), but `torch.load` never checks them: a file with a few flipped kilobytes
+loads, and the damage lands in whatever tensor held those bytes. Here every file is read back
+and checked against its CRCs before it replaces the previous one, and again before it is
+loaded; a training state whose network or optimizer holds NaN or infinity is refused on load
+and never written over a good checkpoint.
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+
+class CheckpointError(ValueError):
+    """A checkpoint or model file that is damaged, foreign or not finite; the message says which
+    file and what."""
+
+
+def as_tensors(d: dict[str, Any]) -> dict[str, Any]:
+    """numpy arrays as tensors sharing their memory: torch.save writes a tensor's bytes as they
+    are, but pickles an array through a copy (1.5x bigger on disk, several copies in memory)."""
+    return {k: torch.from_numpy(v) if isinstance(v, np.ndarray) else v for k, v in d.items()}
+
+
+def as_arrays(d: dict[str, Any]) -> dict[str, Any]:
+    """`as_tensors` undone (checkpoints that hold arrays pass through)."""
+    return {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in d.items()}
+
+
+def verify_file(path: str | os.PathLike, kind: str = "checkpoint") -> None:
+    """Check every entry of a torch.save archive against its stored CRC-32; CheckpointError
+    names the file and the damaged entry."""
+    p = Path(path)
+    try:
+        with zipfile.ZipFile(p) as z:
+            bad = z.testzip()
+    except FileNotFoundError:
+        raise CheckpointError(f"{p}: no such {kind}") from None
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as e:
+        raise CheckpointError(
+            f"{p}: not a readable {kind} (damaged, cut short or not a torch file: {e})"
+        ) from None
+    if bad is not None:
+        raise CheckpointError(
+            f"{p}: damaged {kind}: {bad} does not match its checksum (the file is left as it is)"
+        )
+
+
+def nonfinite(tree: Any, where: str = "") -> str | None:
+    """The key path of the first floating-point tensor in a nested state that holds NaN or
+    infinity, or None when all are finite."""
+    if isinstance(tree, torch.Tensor):
+        if tree.is_floating_point() and not bool(torch.isfinite(tree).all()):
+            return where or "tensor"
+        return None
+    if isinstance(tree, dict):
+        items = tree.items()
+    elif isinstance(tree, (list, tuple)):
+        items = enumerate(tree)
+    else:
+        return None
+    for key, value in items:
+        found = nonfinite(value, f"{where}/{key}" if where else str(key))
+        if found is not None:
+            return found
+    return None
+
+
+def atomic_save(data: dict[str, Any], path: Path) -> None:
+    """Write `data` to `path` through a temporary file that is read back and verified before it
+    replaces `path`, so a failed or damaged write leaves the previous file as it was."""
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        torch.save(data, tmp)
+        verify_file(tmp)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    os.replace(tmp, path)
+
+
+def load_verified(
+    path: str | os.PathLike, formats: tuple[str, ...], kind: str, description: str
+) -> dict[str, Any]:
+    """A verified file whose "format" is one of `formats`, tensors memory-mapped; `kind` and
+    `description` name the file in errors ("checkpoint", "training checkpoint")."""
+    p = Path(path)
+    if not p.exists():
+        raise CheckpointError(f"{p}: no such {kind}")
+    verify_file(p, kind)
+    try:
+        data = torch.load(p, map_location="cpu", weights_only=False, mmap=True)
+    except Exception as e:  # a foreign file that happens to be a valid zip
+        raise CheckpointError(f"{p}: not a readable {kind} ({type(e).__name__}: {e})") from None
+    if not isinstance(data, dict) or data.get("format") not in formats:
+        raise CheckpointError(f"{p}: not a dqfd {description}")
+    return data
+
+
+def require_finite(state: Any, path: str | os.PathLike, what: str) -> None:
+    """CheckpointError if `state` (the network and optimizer) holds NaN or infinity."""
+    bad = nonfinite(state)
+    if bad is not None:
+        raise CheckpointError(
+            f"{path}: {what} is not finite (NaN or infinity in {bad}); the run diverged before "
+            "this checkpoint was written, so it cannot be continued from it"
+        )
