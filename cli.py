@@ -20,22 +20,96 @@ EXPECTED_ERRORS: tuple[type[BaseException], ...] = (
 )
 
 
+INTERRUPTED = 130  # the exit status of a command stopped by Ctrl-C, as shells report it
+
+
+def _quiet_broken_pipe() -> None:
+    """The reader of stdout went away (`dqfd inspect FILE | head`): stop quietly, exit 0."""
+    import os
+    import sys
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so the final flush at exit does not fail too
+    except (OSError, ValueError):
+        pass
+    raise SystemExit(0)
+
+
 def one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
     """Report expected failures as `Error: <message>` and exit 1, without a traceback."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        import sys
+
         from datasets.reader import DemoFileError
 
         try:
-            return fn(*args, **kwargs)
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                sys.stdout.flush()  # a closed pipe fails here rather than at exit
         except click.ClickException:
             raise
+        except BrokenPipeError:
+            _quiet_broken_pipe()
         except (DemoFileError, *EXPECTED_ERRORS) as e:
             message = str(e).splitlines()[0] if str(e) else type(e).__name__
             raise click.ClickException(message) from None
 
     return wrapper
+
+
+def interrupt_exits(saved: Callable[[dict[str, Any]], str]) -> Callable[..., Any]:
+    """On Ctrl-C, print what `saved(kwargs)` says was kept and exit 130 (no traceback)."""
+
+    def decorate(fn: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(fn)
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            try:
+                return fn(*args, **kwargs)
+            except KeyboardInterrupt:
+                click.echo(f"interrupted: {saved(kwargs)}", err=True)
+                raise SystemExit(INTERRUPTED) from None
+
+        return wrapper
+
+    return decorate
+
+
+def _console(**kwargs: Any) -> Any:
+    """A rich Console whose closed pipe raises BrokenPipeError (rich itself exits 1)."""
+    from rich.console import Console
+
+    class PipeConsole(Console):
+        def on_broken_pipe(self) -> None:
+            self.quiet = True
+            raise BrokenPipeError
+
+    return PipeConsole(**kwargs)
+
+
+class FiniteRange(click.ParamType):
+    """A float from `lo` to `hi` (inclusive); NaN and infinity are refused, naming the flag."""
+
+    name = "float"
+
+    def __init__(self, lo: float, hi: float, what: str):
+        self.lo, self.hi, self.what = lo, hi, what
+
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> float:
+        import math
+
+        try:
+            x = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"{value!r} is not a number", param, ctx)
+        if not math.isfinite(x) or not self.lo <= x <= self.hi:
+            self.fail(f"{value} is not {self.what}", param, ctx)
+        return x
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -189,8 +263,6 @@ def inspect(
     import json
     import sys
 
-    from rich.console import Console
-
     from datasets.provenance import version_warnings
     from datasets.reader import DemoFile
     from datasets.replay_check import replay_check
@@ -212,7 +284,7 @@ def inspect(
         if out is not None and _same_file(out, path):
             raise click.UsageError(f"{out} is the demo file itself; choose another output")
 
-    err = Console(stderr=True, highlight=False)
+    err = _console(stderr=True, highlight=False)
     with DemoFile(path, strict=False) as demos:
         drift = version_warnings(path, demos.attrs, demos.settings)
         for line in drift:
@@ -254,7 +326,7 @@ def inspect(
         }
         click.echo(json.dumps(doc, indent=2))
     else:
-        _print_inspection(summary, report, replays, Console(highlight=False), quick)
+        _print_inspection(summary, report, replays, _console(highlight=False), quick)
         for key, value in outputs.items():
             where = (
                 value if isinstance(value, str) else f"{value['path']} ({value['frames']} frames)"
@@ -275,6 +347,10 @@ def inspect(
 
 
 # --- record --------------------------------------------------------------------------------
+SEED_MAX = 2**32 - 1  # record --seed; episode k gets seed + k, far inside the file's int64
+MAX_MINUTES = round((2**31 - 1) / 3600)  # ALE counts frames in an int32 (60 frames/s)
+
+
 class _RecordCommand(click.Command):
     """`record` with the key maps appended to its help (read lazily, no pygame at start-up)."""
 
@@ -284,6 +360,15 @@ class _RecordCommand(click.Command):
         formatter.write_paragraph()
         for line in help_text().splitlines():
             formatter.write(f"  {line}\n")
+
+
+def _check_out(out: str, settings: Any) -> None:
+    """Refuse, before anything is played, an --out that could not take the recording."""
+    from datasets.preflight import check_output
+
+    problem = check_output(out, settings)
+    if problem is not None:
+        raise click.ClickException(f"--out {out}: {problem}")
 
 
 def _load_checkpoint_policy(path: str, settings: Any) -> Any:
@@ -302,14 +387,14 @@ def _load_checkpoint_policy(path: str, settings: Any) -> Any:
 @click.option("--episodes", type=click.IntRange(min=1), help="Stop after N saved episodes.")
 @click.option(
     "--max-minutes",
-    type=click.FloatRange(min=0, min_open=True),
+    type=FiniteRange(1 / 3600, MAX_MINUTES, f"a number of minutes from 1/3600 to {MAX_MINUTES:g}"),
     default=20.0,
     show_default=True,
     help="Episode time limit in emulator minutes (truncation 'time_limit').",
 )
 @click.option(
     "--speed",
-    type=click.FloatRange(min=0, min_open=True),
+    type=FiniteRange(0.01, 100.0, "a speed from 0.01 to 100"),
     help="Game speed multiplier, stored with each episode. 1 is a game's own rate (Atari: real "
     "time, 60 frames/s = 15 steps/s). Default: 1, but keyboard play of classic control is "
     "slowed so that a person can react: CartPole-v1 0.2 (10 steps/s), Acrobot-v1 1/3 (5), "
@@ -320,13 +405,18 @@ def _load_checkpoint_policy(path: str, settings: Any) -> Any:
     type=click.IntRange(min=1),
     help="Window scale. Default: the largest that fits the screen (the window can be resized).",
 )
-@click.option("--seed", type=int, help="Reset seed of the first episode (then +1 each).")
+@click.option(
+    "--seed",
+    type=click.IntRange(0, SEED_MAX),
+    help="Reset seed of the first episode (then +1 each).",
+)
 @click.option("--rgb/--no-rgb", default=False, help="Also store the full-resolution screen.")
 @click.option(
     "--policy",
     help="Record a policy instead of the keyboard: random, scripted:<name>, or a checkpoint.",
 )
 @click.option("--headless", is_flag=True, help="No window, full speed (needs --policy).")
+@interrupt_exits(lambda kw: f"every episode finished before Ctrl-C is saved in {kw['out']}")
 @one_line_errors
 def record(
     game: str,
@@ -356,8 +446,10 @@ def record(
     from gymnasium import error as gym_error
 
     from datasets.env import FRAMES_PER_SECOND, make_env, settings_for
+
     frames = int(round(max_minutes * 60 * FRAMES_PER_SECOND))
     settings = settings_for(game, max_episode_frames=frames)
+    _check_out(out, settings)
     if settings.kind == "gym":
         try:
             make_env(settings).close()  # a missing optional dependency (Box2D) shows up here

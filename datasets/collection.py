@@ -113,16 +113,16 @@ def merge(
             chosen = select(demos, keep)
             plan.append((p, chosen, len(demos) - len(chosen)))
     assert settings is not None
-    writer = DemoWriter(out, settings)  # refuses an existing output with other settings
     total = sum(len(chosen) for _, chosen, _ in plan)
     written: dict[str, int] = {}
     done = 0
-    for p, chosen, _ in plan:
-        with DemoFile(p) as demos:
-            for i in chosen:
-                writer.write(demos.load(i, rgb=rgb))
-                done += 1
-                if progress is not None:
-                    progress(done, total)
-        written[str(p)] = len(chosen)
+    with DemoWriter(out, settings) as writer:  # refuses an existing output with other settings
+        for p, chosen, _ in plan:
+            with DemoFile(p) as demos:
+                for i in chosen:
+                    writer.write(demos.load(i, rgb=rgb))
+                    done += 1
+                    if progress is not None:
+                        progress(done, total)
+            written[str(p)] = len(chosen)
     return MergeResult(out, written, {str(p): s for p, _, s in plan})

@@ -20,6 +20,7 @@ from datasets.format import (
     Episode,
     has_checksums,
 )
+from datasets.locks import FileBusyError, ReaderLock
 
 
 class DemoFileError(Exception):
@@ -75,7 +76,17 @@ class DemoFile:
 
     def __init__(self, path: str | os.PathLike, strict: bool = True):
         self.path = Path(path)
-        self.h5 = open_h5(self.path)
+        try:  # waits for an episode that another process is writing
+            self._lock = ReaderLock(self.path)
+        except FileBusyError as e:
+            raise DemoFileError(str(e)) from None
+        # the pid of another process that is writing to the file now (-1: unknown), or None
+        self.writer_pid = self._lock.writer
+        try:
+            self.h5 = open_h5(self.path)
+        except BaseException:
+            self._lock.close()
+            raise
         # With strict=False an episode whose attributes cannot be read is left out of
         # `episodes` and listed here (group name -> why), so validation can report them all.
         self.damaged: dict[str, str] = {}
@@ -90,10 +101,10 @@ class DemoFile:
                         raise
                     self.damaged[name] = str(e)
         except DemoFileError:
-            self.h5.close()
+            self.close()
             raise
         except (OSError, KeyError, ValueError, RuntimeError) as e:
-            self.h5.close()
+            self.close()
             raise DemoFileError(f"{self.path}: damaged file: {e}") from e
         lengths = np.array([e.length for e in self.episodes], dtype=np.int64)
         self.starts = np.concatenate([[0], np.cumsum(lengths)])
@@ -185,6 +196,7 @@ class DemoFile:
 
     def close(self) -> None:
         self.h5.close()
+        self._lock.close()
 
     def __len__(self) -> int:
         return len(self.episodes)

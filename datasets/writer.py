@@ -2,7 +2,8 @@
 
 The file is open only while an episode is being written (open, write the group, flush,
 close), so a crash or a kill while playing loses at most the episode being played and leaves
-every earlier one readable.
+every earlier one readable. A writer holds the file's lock (datasets/locks.py) until
+`close()`: a second process cannot write to the same file meanwhile.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from datasets.format import (
     has_checksums,
     now_iso,
 )
+from datasets.locks import WriterLock
 from datasets.provenance import tool_versions
 
 
@@ -51,12 +53,22 @@ class DemoWriter:
     def __init__(
         self, path: str | os.PathLike, settings: EnvSettings, *, version: int = FORMAT_VERSION
     ):
-        from datasets.reader import DemoFile  # checks an existing file before we touch it
-
         if version not in READABLE_VERSIONS:
             raise ValueError(f"format version {version} cannot be written")
         self.path = Path(path)
         self.settings = settings
+        if not self.path.parent.exists():
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.lock = WriterLock(self.path)  # FileBusyError while another process writes to it
+        try:
+            self._open(settings, version)
+        except BaseException:
+            self.lock.close()
+            raise
+
+    def _open(self, settings: EnvSettings, version: int) -> None:
+        from datasets.reader import DemoFile  # checks an existing file before we touch it
+
         self.appending = self.path.exists()
         if self.appending:
             with DemoFile(self.path) as existing:
@@ -68,7 +80,6 @@ class DemoWriter:
                 self.next_index = existing.next_index
                 self.version = existing.version
         else:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
             with h5py.File(self.path, "w") as f:
                 f.attrs["format"] = FORMAT
                 f.attrs["format_version"] = version
@@ -83,7 +94,7 @@ class DemoWriter:
         """Write one finished episode as a new group; returns its index."""
         check_episode(episode, self.settings)
         index = self.next_index
-        with h5py.File(self.path, "a") as f:
+        with self.lock.writing(), h5py.File(self.path, "a") as f:
             tmp = f"_writing_{index}"
             n = 0
             while tmp in f.keys():  # left by an interrupted write; readers ignore it
@@ -102,6 +113,17 @@ class DemoWriter:
             f.flush()
         self.next_index = index + 1
         return index
+
+    def close(self) -> None:
+        """Let other processes write to the file (the lock is also dropped when the process
+        ends)."""
+        self.lock.close()
+
+    def __enter__(self) -> DemoWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def check_episode(ep: Episode, settings: EnvSettings) -> None:

@@ -95,14 +95,15 @@ def record_policy(
         echo(f"appending to {out} ({writer.next_index} episodes)")
     echo(f"recording {episodes} episode(s) of {source} on {settings.display_name}")
     results = []
-    for k in range(episodes):
-        t0 = time.perf_counter()
-        ep = rollout(settings, policy, seed=seed + k, source=source, keep_rgb=keep_rgb, env=env)
-        index = writer.write(ep)
-        dt = time.perf_counter() - t0
-        results.append((ep.length, ep.score, ep.end_reason))
-        echo(
-            f"[{k + 1}/{episodes}] episode {index}: {ep.length} steps, score {ep.score:g}, "
-            f"{ep.end_reason} ({ep.length / dt:.0f} steps/s) -> {out}"
-        )
+    with writer:  # holds the file's lock until the last episode is written
+        for k in range(episodes):
+            t0 = time.perf_counter()
+            ep = rollout(settings, policy, seed=seed + k, source=source, keep_rgb=keep_rgb, env=env)
+            index = writer.write(ep)
+            dt = time.perf_counter() - t0
+            results.append((ep.length, ep.score, ep.end_reason))
+            echo(
+                f"[{k + 1}/{episodes}] episode {index}: {ep.length} steps, score {ep.score:g}, "
+                f"{ep.end_reason} ({ep.length / dt:.0f} steps/s) -> {out}"
+            )
     return results

@@ -97,4 +97,5 @@ class BackgroundWriter:
                     on_wait(self._pending)
             self._queue.put(None)
             self._thread.join()
+        self.writer.close()  # another process may write to the file now
         self._raise()

@@ -236,17 +236,18 @@ def write_atomically(
     Returns the indices the new episodes got."""
     out = Path(out)
     tmp = out.with_name(f".{out.name}.importing-{os.getpid()}")
-    if out.exists():
-        DemoWriter(out, settings)  # refuses other settings or a damaged file before any work
+    # Refuses other settings, a damaged file or one another process writes to, before any
+    # work; holds the file's lock until the new version is in place.
+    guard = DemoWriter(out, settings) if out.exists() else None
     try:
         if out.exists():
             shutil.copyfile(out, tmp)
-        writer = DemoWriter(tmp, settings)
-        indices = []
-        for ep in episodes:
-            indices.append(writer.write(ep))
-            if on_episode is not None:
-                on_episode(indices[-1], ep)
+        with DemoWriter(tmp, settings) as writer:
+            indices = []
+            for ep in episodes:
+                indices.append(writer.write(ep))
+                if on_episode is not None:
+                    on_episode(indices[-1], ep)
         if not indices:
             raise ImportFormatError("nothing to import: no episode has two or more frames")
         _check_valid(tmp, out, indices)
@@ -254,6 +255,8 @@ def write_atomically(
         return indices
     finally:
         tmp.unlink(missing_ok=True)
+        if guard is not None:
+            guard.close()
 
 
 def _check_valid(tmp: Path, out: Path, indices: list[int]) -> None:
