@@ -237,7 +237,12 @@ def _print_inspection(
     help="Write episode --episode as .gif or .mp4.",
 )
 @click.option("--episode", type=int, default=None, help="Episode id for --video.")
-@click.option("--fps", type=float, default=None, help="Video frame rate (default: real time).")
+@click.option(
+    "--fps",
+    type=FiniteRange(0.1, 240.0, "a frame rate from 0.1 to 240"),
+    default=None,
+    help="Video frame rate (default: real time).",
+)
 @click.option(
     "--quick", is_flag=True, help="Skip reading the frames (checks the small columns only)."
 )
@@ -283,10 +288,18 @@ def inspect(
     for out in (plot, video):
         if out is not None and _same_file(out, path):
             raise click.UsageError(f"{out} is the demo file itself; choose another output")
+    if video is not None:
+        from datasets.media import check_video_path
+
+        check_video_path(video)  # a folder that cannot be written fails now, not after the work
 
     err = _console(stderr=True, highlight=False)
     with DemoFile(path, strict=False) as demos:
         drift = version_warnings(path, demos.attrs, demos.settings)
+        if demos.writer_pid is not None:
+            who = f"pid {demos.writer_pid}" if demos.writer_pid > 0 else "another process"
+            drift.append(f"{path}: {who} is recording into this file; shown are the episodes "
+                         "it had finished writing")  # fmt: skip
         for line in drift:
             click.echo(f"Warning: {line}", err=True)
         report = validate(demos, frames=not quick)
@@ -502,6 +515,7 @@ def _config_options(fn: Callable[..., Any]) -> Callable[..., Any]:
     """One flag per Config field (`--lambda-nstep`, `--dueling/--no-dueling`, ...), unset
     by default so that a preset's values stay unless a flag is given."""
     import dataclasses
+    import math
 
     from dqfd.config import FIELD_TYPES, Config, field_help
 
@@ -514,7 +528,9 @@ def _config_options(fn: Callable[..., Any]) -> Callable[..., Any]:
             decl = f"{flag}/--no-{f.name.replace('_', '-')}"
             fn = click.option(decl, f.name, default=None, help=help_text)(fn)
         else:
-            fn = click.option(flag, f.name, type=kind, default=None, help=help_text)(fn)
+            finite = FiniteRange(-math.inf, math.inf, "a finite number")
+            ptype = finite if kind is float else kind
+            fn = click.option(flag, f.name, type=ptype, default=None, help=help_text)(fn)
     return fn
 
 
@@ -587,6 +603,10 @@ def _resume_conflicts(
 )
 @click.option("--bf16", "bf16_alias", is_flag=True, hidden=True, help="= --precision bf16.")
 @_config_options
+@interrupt_exits(
+    lambda kw: "stopped before a checkpoint was written; the run's last checkpoint, if any, "
+    "is kept"
+)
 @one_line_errors
 def train(
     demos: str | None,
@@ -655,6 +675,14 @@ def train(
     click.echo(
         f"{state}: {result.updates} updates, {result.steps} steps{tail}; run in {result.run_dir}"
     )
+    if result.interrupted:  # Ctrl-C: the checkpoint is written; exit as shells expect
+        click.echo(
+            f"interrupted: checkpoint of update {result.updates} saved in "
+            f"{result.run_dir / 'checkpoint.pt'}; continue with dqfd train --resume "
+            f"{result.run_dir}",
+            err=True,
+        )
+        raise SystemExit(INTERRUPTED)
 
 
 @main.command(name="eval")

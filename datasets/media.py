@@ -8,7 +8,7 @@ frames scaled up; frames are read from the file a block at a time.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +20,7 @@ from datasets.reader import DemoFile
 VIDEO_SUFFIXES = (".gif", ".mp4")
 UPSCALE = 4  # 84x84 frames become 336x336
 BLOCK_ROWS = 256
+FPS_RANGE = (0.1, 240.0)  # frames per second a video may play at (cli.py's --fps too)
 
 
 def plot_summary(summary: dict[str, Any], path: str | os.PathLike) -> Path:
@@ -79,6 +80,82 @@ def episode_frames(demos: DemoFile, i: int, grey: bool = False) -> Iterator[np.n
         yield from (big if grey else np.repeat(big[..., None], 3, axis=3))
 
 
+def check_video_path(path: str | os.PathLike) -> Path:
+    """Refuse, before any work, a video path with a wrong suffix or in a place that cannot be
+    written (the file is created and removed again to find out)."""
+    path = Path(path)
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise ValueError(f"{path}: video must end in {' or '.join(VIDEO_SUFFIXES)}")
+    if not path.parent.is_dir():
+        raise ValueError(f"{path.parent}: no such folder for the video")
+    existed = path.exists()
+    try:
+        with open(path, "ab"):
+            pass
+    except OSError as e:
+        raise ValueError(f"{path}: cannot write the video here ({e.strerror or e})") from None
+    if not existed:
+        path.unlink(missing_ok=True)
+    return path
+
+
+def check_fps(fps: float) -> float:
+    """A frame rate a GIF or MP4 can hold."""
+    if not (isinstance(fps, (int, float)) and FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
+        raise ValueError(f"fps {fps} is not a frame rate from {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g}")
+    return float(fps)
+
+
+def write_frames(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: float) -> int:
+    """Write frames, grey (H, W) or RGB (H, W, 3) uint8, as a GIF (Pillow) or an MP4 (needs
+    imageio-ffmpeg), by the path's suffix; returns how many. A failed write leaves no file and
+    raises ValueError naming the path."""
+    path = check_video_path(path)
+    fps = check_fps(fps)
+    mp4 = path.suffix.lower() == ".mp4"
+    if mp4:
+        try:
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError as e:
+            raise ValueError("MP4 needs the imageio-ffmpeg package; write a .gif instead") from e
+    try:
+        return (_write_mp4 if mp4 else _write_gif)(path, iter(frames), fps)
+    except (OSError, RuntimeError) as e:
+        path.unlink(missing_ok=True)
+        raise ValueError(f"{path}: cannot write the video ({str(e).splitlines()[0]})") from None
+
+
+def _write_mp4(path: Path, frames: Iterator[np.ndarray], fps: float) -> int:
+    import imageio.v2 as imageio
+
+    writer = imageio.get_writer(path, fps=fps, macro_block_size=2, codec="libx264")
+    count = 0
+    try:
+        for frame in frames:
+            writer.append_data(frame if frame.ndim == 3 else np.repeat(frame[..., None], 3, 2))
+            count += 1
+    finally:
+        writer.close()
+    return count
+
+
+def _write_gif(path: Path, frames: Iterator[np.ndarray], fps: float) -> int:
+    """Pillow takes the frames one by one and keeps only what changed between them."""
+    from PIL import Image
+
+    count = 0
+
+    def images() -> Iterator[Image.Image]:
+        nonlocal count
+        for frame in frames:
+            count += 1
+            yield Image.fromarray(frame)
+
+    stream = images()
+    next(stream).save(path, save_all=True, append_images=stream, duration=1000.0 / fps, loop=0)
+    return count
+
+
 def write_video(
     demos: DemoFile, i: int, path: str | os.PathLike, fps: float | None = None
 ) -> tuple[Path, int]:
@@ -87,38 +164,9 @@ def write_video(
     `fps` defaults to real time (60 / frame_skip agent steps per second for Atari). Returns
     the path and the number of frames written.
     """
-    import imageio.v2 as imageio
-
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in VIDEO_SUFFIXES:
-        raise ValueError(f"{path}: video must end in {' or '.join(VIDEO_SUFFIXES)}")
+    path = check_video_path(path)
     settings = demos.episodes[i].settings
     if fps is None:
         fps = FRAMES_PER_SECOND / settings.frame_skip if settings.kind == "atari" else 30.0
-    count = 0
-    if suffix == ".mp4":
-        frames = episode_frames(demos, i)
-        try:
-            import imageio_ffmpeg  # noqa: F401
-        except ImportError as e:
-            raise ValueError("MP4 needs the imageio-ffmpeg package; write a .gif instead") from e
-        writer = imageio.get_writer(path, fps=fps, macro_block_size=2, codec="libx264")
-        try:
-            for frame in frames:
-                writer.append_data(frame)
-                count += 1
-        finally:
-            writer.close()
-    else:  # Pillow takes the frames one by one and keeps only what changed between them
-        from PIL import Image
-
-        def images() -> Iterator[Image.Image]:
-            nonlocal count
-            for frame in episode_frames(demos, i, grey=True):
-                count += 1
-                yield Image.fromarray(frame)
-
-        stream = images()
-        next(stream).save(path, save_all=True, append_images=stream, duration=1000.0 / fps, loop=0)
-    return path, count
+    grey = path.suffix.lower() == ".gif"  # GIF keeps grey frames grey; MP4 needs RGB
+    return path, write_frames(path, episode_frames(demos, i, grey=grey), fps)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import re
 from dataclasses import dataclass, fields
 from typing import Any
@@ -69,7 +70,11 @@ class Config:
     game: str = ""  # environment when no demo file is given (PDD DQN)
 
     def __post_init__(self) -> None:
-        problems = []
+        problems = [
+            f"{f.name} must be a finite number, got {getattr(self, f.name)}"
+            for f in fields(self)
+            if isinstance(getattr(self, f.name), float) and not math.isfinite(getattr(self, f.name))
+        ]
         if self.supervised not in SUPERVISED_KINDS:
             problems.append(f"supervised must be one of {', '.join(SUPERVISED_KINDS)}")
         if self.td_loss not in TD_KINDS:

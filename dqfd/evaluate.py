@@ -13,6 +13,7 @@ import torch
 
 from datasets.env import EnvSettings, make_env
 from datasets.episode import Policy, rollout
+from datasets.media import check_video_path, write_frames
 from dqfd.agent import FrameStack
 from dqfd.checkpoint import load_verified, require_finite
 from dqfd.config import Config
@@ -176,7 +177,7 @@ def evaluate(
     if episodes < 1:
         raise ValueError("episodes must be >= 1")
     if video is not None:
-        _check_video_path(Path(video))
+        check_video_path(video)  # before any episode is played
     net, cfg, settings = load_network(checkpoint, device)
     scores, lengths = [], []
     for k in range(episodes):
@@ -188,27 +189,7 @@ def evaluate(
         scores.append(ep.score)
         lengths.append(ep.length)
         if keep_rgb and ep.rgb is not None:
-            write_video(Path(video), ep.rgb, fps=60 / max(settings.frame_skip, 1))
+            write_frames(video, ep.rgb, fps=60 / max(settings.frame_skip, 1))
         if on_episode is not None:
             on_episode(k, ep.score, ep.length)
     return EvalResult(scores, lengths)
-
-
-def _check_video_path(path: Path) -> None:
-    if path.suffix.lower() not in (".gif", ".mp4"):
-        raise ValueError(f"{path}: video must end in .gif or .mp4")
-    if not path.parent.exists():
-        raise ValueError(f"{path.parent}: no such directory for the video")
-
-
-def write_video(path: Path, frames: np.ndarray, fps: float) -> None:
-    """Write RGB frames (T, H, W, 3) as a GIF (Pillow) or MP4 (needs imageio-ffmpeg)."""
-    import imageio.v3 as iio
-
-    if path.suffix.lower() == ".gif":
-        iio.imwrite(path, frames, duration=1000.0 / fps, loop=0)
-        return
-    try:
-        iio.imwrite(path, frames, fps=fps)
-    except Exception as e:  # no ffmpeg backend
-        raise ValueError(f"{path}: cannot write MP4 here ({e}); use a .gif path") from None

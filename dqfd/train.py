@@ -37,6 +37,7 @@ from dqfd.checkpoint import (
     require_finite,
 )
 from dqfd.config import Config
+from dqfd.memory import check_batch_memory
 from dqfd.precision import resolve_precision
 from dqfd.runlog import ProgressDisplay, RunDir
 
@@ -108,6 +109,7 @@ class Trainer:
         obs_shape = tuple(self.env.observation_space.shape)
         self.frames = len(obs_shape) == 2
         stack = cfg.frame_stack if self.frames else 1
+        check_batch_memory(cfg, int(np.prod(state_shape(obs_shape, stack))))  # before allocating
         self.replay = PrioritizedReplay(
             capacity=cfg.replay_capacity,
             obs_shape=obs_shape,

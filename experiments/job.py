@@ -40,6 +40,9 @@ def run_job(out: Path, spec: dict[str, Any]) -> dict[str, Any]:
         demos = spec["demos"]
     t0 = time.monotonic()
     result = train(cfg, out, demos=demos, device="cpu", preset=spec["preset"], progress=False)
+    if result.interrupted:  # Ctrl-C: no done.json, so the sweep runs it again
+        print(f"interrupted at update {result.updates}; checkpoint in {out}", file=sys.stderr)
+        raise SystemExit(130)
     t_train = time.monotonic() - t0
     ev = evaluate(out, episodes=int(spec.get("eval_episodes", 10)), eps=cfg.eval_eps,
                   seed=int(spec["seed"]), max_steps=spec.get("eval_max_steps"))  # fmt: skip

@@ -188,7 +188,10 @@ def execute(jobs: list[Job], parallel: int) -> int:
                 continue
             running.remove(item)
             dt = time.monotonic() - t0
-            if proc.returncode == 0:
+            if proc.returncode == 130:  # stopped by Ctrl-C: not done, not failed
+                print(f"    interrupted {job.testbed.name} {job.preset} seed {job.seed}; it runs "
+                      "again next time", flush=True)  # fmt: skip
+            elif proc.returncode == 0:
                 done = json.loads((job.out / "done.json").read_text())
                 print(f"    done  {job.testbed.name} {job.preset} seed {job.seed} in {dt:.0f} s: "
                       f"eval {done['eval_mean']:.1f}, {done['episodes']} training episodes",
@@ -233,6 +236,10 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, OSError, subprocess.CalledProcessError) as e:
         print(f"Error: {e}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # the runs got Ctrl-C too and write their checkpoints
+        print("interrupted: finished runs are kept; run the command again to go on",
+              file=sys.stderr)  # fmt: skip
+        return 130
     if failures:
         print(f"{failures} run(s) failed", file=sys.stderr)
         return 1

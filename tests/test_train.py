@@ -335,7 +335,7 @@ def test_every_preset_runs(name, cartpole_demos, tmp_path):
         assert r.updates == 10 + 80  # one update per step once the buffer holds demos
 
 
-def test_ctrl_c_in_the_cli_writes_checkpoint_and_exits_cleanly(cartpole_demos, tmp_path):
+def test_ctrl_c_in_the_cli_writes_checkpoint_and_exits_130(cartpole_demos, tmp_path):
     import os
     import subprocess
     import sys
@@ -358,8 +358,9 @@ def test_ctrl_c_in_the_cli_writes_checkpoint_and_exits_cleanly(cartpole_demos, t
         time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=90)
-    assert proc.returncode == 0, stderr.decode()
+    assert proc.returncode == 130, stderr.decode()  # as shells expect of Ctrl-C, after saving
     assert b"interrupted:" in stdout and b"Traceback" not in stderr
+    assert "checkpoint of update" in stderr.decode() and str(out) in stderr.decode()
     ck = read_checkpoint(out / "checkpoint.pt")
     assert 20 <= ck["agent"]["updates"] < 100000
     assert (out / "model.pt").exists() and (out / "curve.png").exists()

@@ -38,6 +38,7 @@ from datasets.importers.common import (
     other_atari_game,
     parse_action,
     parse_number,
+    parse_reward,
     split_episodes,
     write_atomically,
 )
@@ -121,7 +122,7 @@ def read_labels(path: Path) -> tuple[LabelRows, np.ndarray, np.ndarray]:
         episode = parse_number(parts[1], where, "episode_id")
         numbers.append(
             (
-                parse_number(parts[4], where, "unclipped_reward"),
+                parse_reward(parts[4], where, "unclipped_reward"),
                 parse_number(parts[3], where, "duration(ms)"),
                 parse_number(parts[2], where, "score"),
             )
@@ -257,7 +258,8 @@ def read_trial(
             if on_note is not None:
                 on_note(f"{label.name} lines {rows.lines[s.first]}-{rows.lines[s.last]}: building")
             obs, actions, rewards = build_steps(
-                lambda j, s=s: store.grey(rows.frames[s.rows[j]]), s, rows.actions, settings
+                lambda j, s=s: store.grey(rows.frames[s.rows[j]]), s, rows.actions, settings,
+                rows.where,
             )
             span = slice(s.first, s.last + 1)
             score = scores[span][~np.isnan(scores[span])]

@@ -34,6 +34,7 @@ from datasets.writer import DemoWriter
 UNKNOWN_SEED = -1  # stored as the seed of every imported episode: it was never played by us
 ATARI_SCREEN = (210, 160)  # rows, columns of an Atari 2600 screen as ALE renders it
 NULL = "null"
+FLOAT32_MAX = float(np.finfo(np.float32).max)  # rewards are stored as float32
 
 
 class ImportFormatError(ValueError):
@@ -75,6 +76,16 @@ def parse_number(text: str, where: str, name: str) -> float:
         raise ImportFormatError(f"{where}: {name} {t!r} is not a number or null") from None
     if not np.isfinite(value):
         raise ImportFormatError(f"{where}: {name} {t!r} is not finite")
+    return value
+
+
+def parse_reward(text: str, where: str, name: str) -> float:
+    """A reward field (NaN for `null`): a number a float32 can hold, as the format stores it."""
+    value = parse_number(text, where, name)
+    if abs(value) > FLOAT32_MAX:
+        raise ImportFormatError(
+            f"{where}: {name} {text.strip()!r} is beyond a float32 (largest {FLOAT32_MAX:.3g})"
+        )
     return value
 
 
@@ -151,21 +162,33 @@ def split_episodes(rows: LabelRows) -> tuple[list[Segment], int]:
 
 
 def build_steps(
-    load: Callable[[int], np.ndarray], segment: Segment, actions: np.ndarray, settings: EnvSettings
+    load: Callable[[int], np.ndarray],
+    segment: Segment,
+    actions: np.ndarray,
+    settings: EnvSettings,
+    where: Callable[[int], str],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Observations (T+1), actions (T) and rewards (T) of a segment; `load(j)` gives the grey
-    screen of its j-th kept row. Only the screens the observations need are loaded."""
+    screen of its j-th kept row, `where(row)` names a row in errors. Only the screens the
+    observations need are loaded."""
     n, skip = len(segment.rows), settings.frame_skip
     starts = np.arange(0, n - 1, skip)
     ends = np.minimum(starts + skip, n - 1)  # step k plays rows starts[k]..ends[k]-1
+    rewards = np.add.reduceat(segment.rewards[: n - 1], starts)
+    rewards[-1] += segment.rewards[n - 1]
+    big = np.flatnonzero(np.abs(rewards) > FLOAT32_MAX)
+    if big.size:
+        k = int(big[0])
+        raise ImportFormatError(
+            f"{where(int(segment.rows[starts[k]]))}: the rewards of one step (from this row) add "
+            f"up to {rewards[k]:.3g}, beyond a float32"
+        )
     size, pool = settings.frame_size, settings.max_pool
     first = load(0)
     obs = np.empty((len(starts) + 1, size, size), np.uint8)
     obs[0] = pool_and_resize(np.zeros_like(first), first, size, pool)
     for k, e in enumerate(ends):
         obs[k + 1] = pool_and_resize(load(int(e) - 1), load(int(e)), size, pool)
-    rewards = np.add.reduceat(segment.rewards[: n - 1], starts)
-    rewards[-1] += segment.rewards[n - 1]
     return obs, actions[segment.rows[starts]].astype(np.int32), rewards
 
 

@@ -38,6 +38,7 @@ from datasets.importers.common import (
     other_atari_game,
     parse_action,
     parse_number,
+    parse_reward,
     split_episodes,
     write_atomically,
 )
@@ -133,7 +134,7 @@ def read_trajectory(path: Path) -> tuple[LabelRows, np.ndarray, str]:
         if terminal is None:
             raise ImportFormatError(f"{where}: terminal {parts[3]!r} is not 0, 1, True or False")
         numbers.append(
-            (frame, parse_number(parts[1], where, "reward"), parse_number(parts[2], where, "score"))
+            (frame, parse_reward(parts[1], where, "reward"), parse_number(parts[2], where, "score"))
         )
         flags.append(terminal)
         actions.append(parse_action(parts[4], where))
@@ -207,7 +208,7 @@ def read_trajectories(
                 if on_note is not None:
                     first, last = rows.lines[s.first], rows.lines[s.last]
                     on_note(f"{traj.parent.name}/{traj.name} lines {first}-{last}: building")
-                obs, actions, rewards = build_steps(load, s, rows.actions, settings)
+                obs, actions, rewards = build_steps(load, s, rows.actions, settings, rows.where)
                 span = slice(s.first, s.last + 1)
                 score = scores[span][~np.isnan(scores[span])]
                 meta = {

@@ -33,8 +33,14 @@ import numpy as np
 
 from datasets.env import EnvSettings, make_env, settings_for
 from datasets.format import Episode
-from datasets.importers.common import UNKNOWN_SEED, ImportFormatError, write_atomically
+from datasets.importers.common import (
+    FLOAT32_MAX,
+    UNKNOWN_SEED,
+    ImportFormatError,
+    write_atomically,
+)
 from datasets.reader import DemoFile
+from datasets.validate import validate
 
 SOURCE = "import:minari"
 ENTRY_POINT = "datasets.importers.minari_io:make_minari_env"
@@ -57,11 +63,17 @@ def make_minari_env(settings: str, **_: Any) -> Any:
 
 
 def datasets_root(root: str | os.PathLike | None) -> Path:
-    """Where Minari keeps datasets: `root`, else $MINARI_DATASETS_PATH, else ~/.minari/datasets."""
-    if root is not None:
-        return Path(root)
-    env = os.environ.get("MINARI_DATASETS_PATH")
-    return Path(env) if env else Path.home() / ".minari" / "datasets"
+    """Where Minari keeps datasets: `root`, else $MINARI_DATASETS_PATH, else ~/.minari/datasets;
+    always absolute (Minari joins a relative root onto paths that already hold it)."""
+    if root is None:
+        env = os.environ.get("MINARI_DATASETS_PATH")
+        root = env if env else Path.home() / ".minari" / "datasets"
+    return Path(root).expanduser().absolute()
+
+
+def _data_file(root: Path, dataset_id: str) -> Path:
+    """Where Minari keeps a dataset's episodes."""
+    return root / dataset_id / "data" / "main_data.hdf5"
 
 
 @contextlib.contextmanager
@@ -140,6 +152,11 @@ def export_minari(
     if target.exists():
         raise ImportFormatError(f"{target}: a Minari dataset {dataset_id} already exists")
     path = Path(path)
+    report = validate(path)  # only a file that `dqfd inspect` accepts is exported
+    if not report.ok:
+        n = len(report.errors) - 1
+        more = f" and {n} more problem{'s' * (n != 1)}" if n else ""
+        raise ImportFormatError(f"{report.errors[0]}{more}; not exporting an invalid file")
     with DemoFile(path) as demos:
         if not demos.episodes:
             raise ImportFormatError(f"{path}: no episodes to export")
@@ -216,22 +233,43 @@ def _episode_attrs(ep: Episode) -> dict[str, Any]:
 
 
 def _settings_of(metadata: dict[str, Any], game: str | None, dataset_id: str) -> EnvSettings:
+    own = _own_settings(metadata)
     if game is not None:
         kind_settings = settings_for(game)
+        if own is not None and (own.kind, own.game) != (kind_settings.kind, kind_settings.game):
+            raise ImportFormatError(
+                f"{dataset_id}: --game {game} names {kind_settings.display_name}, but the dataset "
+                f"is of {own.display_name} (--game is for datasets that do not say their game)"
+            )
         return settings_for(game, noop_max=0) if kind_settings.kind == "atari" else kind_settings
+    if own is not None:
+        return own
+    raise ImportFormatError(
+        f"{dataset_id}: not exported by dqfd and its environment ({_env_id(metadata) or 'none'}) "
+        "is not one this tool knows; pass --game"
+    )
+
+
+def _env_id(metadata: dict[str, Any]) -> str | None:
+    """The gymnasium id in a dataset's env_spec, if it has one."""
+    spec = metadata.get("env_spec")
+    try:
+        return json.loads(spec).get("id") if isinstance(spec, str) else None
+    except (ValueError, AttributeError):
+        return None
+
+
+def _own_settings(metadata: dict[str, Any]) -> EnvSettings | None:
+    """The settings a dataset states: a dqfd export's, else those of its gymnasium env id."""
     if "dqfd_settings" in metadata:
         return EnvSettings.from_json(str(metadata["dqfd_settings"]))
-    spec = metadata.get("env_spec")
-    env_id = json.loads(spec)["id"] if isinstance(spec, str) else None
+    env_id = _env_id(metadata)
     if env_id:
         try:
             return settings_for(env_id)
         except ValueError:
             pass
-    raise ImportFormatError(
-        f"{dataset_id}: not exported by dqfd and its environment ({env_id or 'none'}) is not one "
-        "this tool knows; pass --game"
-    )
+    return None
 
 
 def read_minari(
@@ -243,11 +281,18 @@ def read_minari(
     a dqfd export's metadata, else from the dataset's gymnasium env id."""
     minari = _minari()
     check_dataset_id(dataset_id)
-    with _minari_root(datasets_root(root)):
+    root = datasets_root(root)
+    data_file = _data_file(root, dataset_id)
+    with _minari_root(root):
         try:
             dataset = minari.load_dataset(dataset_id)
         except (FileNotFoundError, ValueError) as e:
             raise ImportFormatError(f"{dataset_id}: {e}") from None
+        except (OSError, KeyError, RuntimeError) as e:  # h5py: a truncated or damaged file
+            raise ImportFormatError(
+                f"{dataset_id}: {data_file} cannot be read (truncated or damaged?): "
+                f"{str(e).splitlines()[0]}"
+            ) from None
     metadata = dataset.storage.metadata
     settings = _settings_of(metadata, game, dataset_id)
     import gymnasium as gym
@@ -274,20 +319,45 @@ def read_minari(
             f"{settings.display_name} gives {want_obs.shape}"
         )
     ids = list(dataset.episode_indices)
-    episode_meta = list(dataset.storage.get_episode_metadata(ids))
+    try:
+        episode_meta = list(dataset.storage.get_episode_metadata(ids))
+    except (OSError, KeyError, RuntimeError) as e:
+        raise ImportFormatError(
+            f"{dataset_id}: {data_file} cannot be read (truncated or damaged?): "
+            f"{str(e).splitlines()[0]}"
+        ) from None
 
     def episodes() -> Iterator[Episode]:
-        for i, attrs, data in zip(ids, episode_meta, dataset.iterate_episodes(ids), strict=True):
-            yield _episode_from(dataset_id, int(i), attrs, data, want_obs.dtype)
+        where = f"{dataset_id} ({data_file})"
+        stream = zip(ids, episode_meta, dataset.iterate_episodes(ids), strict=True)
+        while True:
+            try:
+                i, attrs, data = next(stream)
+            except StopIteration:
+                return
+            except (OSError, KeyError, RuntimeError, ValueError) as e:
+                raise ImportFormatError(
+                    f"{where}: cannot be read (truncated or damaged?): {str(e).splitlines()[0]}"
+                ) from None
+            yield _episode_from(dataset_id, where, int(i), attrs, data, want_obs.dtype)
 
     return settings, episodes()
 
 
 def _episode_from(
-    dataset_id: str, i: int, attrs: dict[str, Any], data: Any, obs_dtype: np.dtype
+    dataset_id: str, dataset: str, i: int, attrs: dict[str, Any], data: Any, obs_dtype: np.dtype
 ) -> Episode:
-    where = f"{dataset_id} episode {i}"
+    """One Minari episode as dqfd's; `dataset` names the dataset and its file in errors."""
+    where = f"{dataset} episode {i}"
     n = len(data.actions)
+    rewards = np.asarray(data.rewards, np.float64)
+    bad = ~np.isfinite(rewards) | (np.abs(rewards) > FLOAT32_MAX)
+    if bad.any():
+        t = int(np.flatnonzero(bad)[0])
+        raise ImportFormatError(
+            f"{where}: rewards: {int(bad.sum())} NaN, infinite or beyond float32 (first at step "
+            f"{t}: {rewards[t]})"
+        )
     obs = np.asarray(data.observations)
     if len(obs) != n + 1:
         raise ImportFormatError(
@@ -317,7 +387,7 @@ def _episode_from(
     return Episode(
         observations=obs.astype(obs_dtype, copy=False),
         actions=np.asarray(data.actions, np.int32),
-        rewards=np.asarray(data.rewards, np.float32),
+        rewards=rewards.astype(np.float32),
         terminations=terminations,
         truncations=truncations,
         lives=lives,

@@ -1,0 +1,47 @@
+"""Whether one update of a configuration fits in memory, checked before anything is allocated.
+
+The floor counted here is the minibatch's states alone: each sample gathers three stacks
+(s, s' and s_{t+n}) of uint8 frames and the network reads them as float32, so an update holds
+at least 3 x (1 + 4) bytes per stacked value. Activations, gradients and the replay buffer come
+on top, so a configuration refused here could never have run.
+"""
+
+from __future__ import annotations
+
+import os
+
+from dqfd.config import Config
+
+STATES_PER_SAMPLE = 3  # s, s' and s_{t+n}
+BYTES_PER_VALUE = 1 + 4  # the uint8 gather and its float32 copy
+
+
+def available_bytes() -> int | None:
+    """Memory the system can give this process now (MemAvailable), or None when unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def batch_bytes(cfg: Config, state_values: int) -> int:
+    """The floor of one update's memory for states of `state_values` numbers each."""
+    return cfg.batch_size * STATES_PER_SAMPLE * state_values * BYTES_PER_VALUE
+
+
+def check_batch_memory(cfg: Config, state_values: int) -> None:
+    """ValueError naming --batch-size and the memory an update needs when it cannot fit."""
+    need = batch_bytes(cfg, state_values)
+    have = available_bytes()
+    if have is not None and need > have:
+        raise ValueError(
+            f"--batch-size {cfg.batch_size}: one update needs at least {need / 1e9:.1f} GB of "
+            f"memory for its states alone, and {have / 1e9:.1f} GB is available"
+        )
