@@ -1,5 +1,6 @@
-"""Speed and memory of `dqfd inspect`'s work (validate + summarize) on a large demo file,
-against the baseline of loading every episode into memory.
+"""Speed and memory of `dqfd inspect`'s work (validate + summarize) on a large demo file, as
+`dqfd inspect --quick` (no frames read) and as plain `dqfd inspect` (every chunk read and its
+checksum verified), against the baseline of loading every episode into memory.
 
     .venv/bin/python benchmarks/bench_inspect.py --episodes 100 --steps 2500
 """
@@ -47,7 +48,7 @@ from datasets.reader import DemoFile
 from datasets.summary import summarize
 from datasets.validate import validate
 with DemoFile(sys.argv[1], strict=False) as demos:
-    report = validate(demos)
+    report = validate(demos, frames=sys.argv[2] == "full")
     summary = summarize(demos, report)
 assert report.ok, report.problems[:3]
 import resource
@@ -90,13 +91,16 @@ def main() -> None:
             f"file: {args.episodes} episodes x {args.steps} steps, {size:.0f} MB on disk, "
             f"{frames_mb:.0f} MB of frames uncompressed (written in {seconds:.1f} s)"
         )
-        t_inspect, m_inspect = run(INSPECT, str(path))
+        t_quick, m_quick = run(INSPECT, str(path), "quick")
+        t_full, m_full = run(INSPECT, str(path), "full")
         t_load, m_load = run(LOAD_ALL, str(path))
-    print(f"validate + summarize : {t_inspect:6.2f} s, peak {m_inspect:7.0f} MB")
-    print(f"load every episode   : {t_load:6.2f} s, peak {m_load:7.0f} MB  (baseline)")
+    print(f"validate + summarize, --quick : {t_quick:6.2f} s, peak {m_quick:7.0f} MB")
+    print(f"validate + summarize, all     : {t_full:6.2f} s, peak {m_full:7.0f} MB")
+    print(f"load every episode            : {t_load:6.2f} s, peak {m_load:7.0f} MB  (baseline)")
     print(
-        f"ratio (baseline / inspect): time {t_load / t_inspect:.1f}x, memory "
-        f"{m_load / m_inspect:.1f}x"
+        f"ratio (baseline / inspect --quick): time {t_load / t_quick:.1f}x, memory "
+        f"{m_load / m_quick:.1f}x; (baseline / inspect, every chunk): time "
+        f"{t_load / t_full:.1f}x, memory {m_load / m_full:.1f}x"
     )
 
 

@@ -1,18 +1,22 @@
-"""Loading a demo file of 75,000 Atari transitions into the replay buffer: seconds, transitions/s.
+"""Loading a demo file of 75,000 Atari transitions into the replay buffer: seconds, transitions/s;
+and what the Fletcher-32 checksums of format version 2 cost when reading and verifying it.
 
     .venv/bin/python benchmarks/bench_load.py [--transitions 75000] [--rounds 3]
 
 The file is made once (cached in $XDG_CACHE_HOME/dqfd-bench or ~/.cache/dqfd-bench) from the
 real Breakout frames of data/sample_demos.h5, its episodes written again and again through
-`DemoWriter` until the count is reached (the last one cut short). Timed, as the trainer does
-it (`dqfd.train.load_demos` then `PrioritizedReplay.add_demos`):
+`DemoWriter` until the count is reached (the last one cut short), twice: as format version 2
+(checksums) and as version 1 (none), the same episodes. Timed, as the trainer does it
+(`dqfd.train.load_demos` then `PrioritizedReplay.add_demos`):
 
   read       every episode read into memory (h5py, gzip-decompressed)
   add        those episodes into the replay buffer (frames stored once, priorities set)
   total      read + add
 
 The baseline, measured in the same run: h5py reading every episode's observations dataset
-into numpy, nothing else (the decompression floor any loader pays).
+into numpy, nothing else (the decompression floor any loader pays). Then, on both files:
+`dqfd inspect`'s validation reading every chunk (the default) and with --quick (no frames),
+and the trainer's read, each as a ratio of version 2 (checksums) to version 1 (none).
 """
 
 from __future__ import annotations
@@ -59,11 +63,12 @@ def cut(ep, n: int):  # noqa: ANN001, ANN201 - an Episode in, an Episode out
     )
 
 
-def make_file(path: Path, transitions: int) -> Path:
-    """Write `transitions` steps of the sample's episodes (repeated) into `path` once."""
+def make_file(path: Path, transitions: int, version: int = 2) -> Path:
+    """Write `transitions` steps of the sample's episodes (repeated) into `path` once, as
+    format `version`."""
     if path.exists():
         with DemoFile(path) as f:
-            if f.num_transitions == transitions:
+            if f.num_transitions == transitions and f.version == version:
                 return path
         path.unlink()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -72,7 +77,7 @@ def make_file(path: Path, transitions: int) -> Path:
     with DemoFile(SAMPLE) as f:
         settings = f.settings
         source = [f.load(i) for i in range(len(f))]
-    writer = DemoWriter(tmp, settings)
+    writer = DemoWriter(tmp, settings, version=version)
     done, k = 0, 0
     while done < transitions:
         ep = source[k % len(source)]
@@ -84,6 +89,7 @@ def make_file(path: Path, transitions: int) -> Path:
         print(f"\r  making {path.name}: {done:,}/{transitions:,} transitions", end="",
               file=sys.stderr)  # fmt: skip
     print(file=sys.stderr)
+    writer.close()
     os.replace(tmp, path)
     return path
 
@@ -97,6 +103,26 @@ def time_floor(path: Path) -> float:
         for name in h:
             if name.startswith("episode_"):
                 h[name]["observations"][()]
+    return time.perf_counter() - t
+
+
+def time_validate(path: Path, frames: bool) -> float:
+    """Seconds of `dqfd inspect`'s validation: every chunk (frames=True) or --quick."""
+    from datasets.validate import validate
+
+    t = time.perf_counter()
+    report = validate(path, frames=frames)
+    dt = time.perf_counter() - t
+    assert report.ok, report.problems[:3]
+    return dt
+
+
+def time_read(path: Path) -> float:
+    """Seconds of the trainer's read (`load_demos`: quick validation, then every episode)."""
+    from dqfd.train import load_demos
+
+    t = time.perf_counter()
+    load_demos(path)
     return time.perf_counter() - t
 
 
@@ -127,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     if not SAMPLE.exists():
         print(f"Error: {SAMPLE}: the bundled sample is missing", file=sys.stderr)
         return 1
-    path = make_file(cache_dir() / f"breakout_{args.transitions}_v2.h5", args.transitions)
+    path = make_file(cache_dir() / f"breakout_{args.transitions}_fmt2.h5", args.transitions)
+    plain = make_file(cache_dir() / f"breakout_{args.transitions}_fmt1.h5", args.transitions, 1)
     size = path.stat().st_size
     print(f"machine: {describe()}")
     print(
@@ -153,7 +180,40 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(f"headline: {n:,} demo transitions into the buffer in {total:.2f} s "
           f"({n / total:,.0f} transitions/s) = {total / f_:.2f}x the h5py floor")  # fmt: skip
+    checksum_cost(path, plain, args.rounds)
     return 0
+
+
+def checksum_cost(v2: Path, v1: Path, rounds: int) -> None:
+    """Reading and verifying the same episodes with (version 2) and without checksums (1),
+    alternating the files so both see the same machine load."""
+    timers = {
+        "validate, every chunk (dqfd inspect)": lambda p: time_validate(p, True),
+        "validate, no frames (dqfd inspect --quick)": lambda p: time_validate(p, False),
+        "read every episode (load_demos)": time_read,
+    }
+    times: dict[tuple[str, int], list[float]] = {}
+    for r in range(rounds):
+        for name, timer in timers.items():
+            for version, p in ((2, v2), (1, v1)):
+                times.setdefault((name, version), []).append(timer(p))
+        print(f"  checksum round {r + 1}/{rounds} done", file=sys.stderr)
+    print()
+    print(f"Format version 2 (Fletcher-32 on every chunk) against version 1 (none), the same "
+          f"episodes: {v2.stat().st_size / 1e6:.1f} MB against {v1.stat().st_size / 1e6:.1f} MB; "
+          f"median of {rounds}")  # fmt: skip
+    print()
+    print("| step | version 1, s | version 2, s | version 2 / version 1 |")
+    print("|---|---:|---:|---:|")
+    ratios = []
+    for name in timers:
+        a, b = (float(np.median(times[(name, v)])) for v in (1, 2))
+        ratios.append(b / a)
+        print(f"| {name} | {a:.2f} | {b:.2f} | {b / a:.3f}x |")
+    print()
+    print(f"headline: checksums cost {min(ratios) - 1:+.1%} to {max(ratios) - 1:+.1%} on reading; "
+          f"dqfd inspect verifies {v2.name} in "
+          f"{float(np.median(times[(next(iter(timers)), 2)])):.2f} s")  # fmt: skip
 
 
 if __name__ == "__main__":
