@@ -231,7 +231,8 @@ class WriterLock:
             _release(entry)
 
     def __del__(self) -> None:
-        self.close()
+        with contextlib.suppress(Exception):  # at interpreter exit the module may be gone
+            self.close()
 
 
 class ReaderLock:
@@ -279,4 +280,5 @@ class ReaderLock:
             _release(entry)
 
     def __del__(self) -> None:
-        self.close()
+        with contextlib.suppress(Exception):  # at interpreter exit the module may be gone
+            self.close()
