@@ -3,8 +3,9 @@
     python -m experiments.job RUN_DIR '{"preset": "dqfd", "seed": 0, "game": ..., "demos": ...,
                                         "overrides": {...}, "eval_episodes": 10}'
 
-Called by `experiments.run` in a subprocess with one torch thread; done.json is written last,
-so its presence means the run finished.
+Called by `experiments.run` in a subprocess with one torch thread, or by `experiments.ray_grid`
+in a Ray worker; done.json is written last, so its presence means the run finished. A run
+interrupted by Ctrl-C (SIGINT) writes its checkpoint, no done.json, and exits 130.
 """
 
 from __future__ import annotations
@@ -16,36 +17,64 @@ from pathlib import Path
 from typing import Any
 
 
-def run_job(out: Path, spec: dict[str, Any]) -> dict[str, Any]:
-    """Train `spec["preset"]` into `out`, evaluate it, and return (and write) the summary."""
-    import torch
+class RunInterrupted(Exception):
+    """The run was stopped by SIGINT: its checkpoint is written, done.json is not."""
 
+
+def job_config(spec: dict[str, Any]) -> Any:
+    """The run's `Config`: the testbed's budget, then what defines the preset, then the seed."""
     from dqfd.config import PRESETS, Config
-    from dqfd.evaluate import evaluate
-    from dqfd.train import train
 
-    torch.set_num_threads(1)
     name = spec["preset"]
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
-    # the testbed's budget for every preset, but what defines a preset wins (PDD DQN keeps
-    # pretrain_updates=0, imitation steps=0)
+    # what defines a preset wins (PDD DQN keeps pretrain_updates=0, imitation steps=0)
     cfg = Config().replace(
         **{**spec.get("overrides", {}), **PRESETS[name], "seed": int(spec["seed"])}
     )
     if not cfg.use_demos:  # PDD DQN: the environment is named, no demo file is read
         cfg = cfg.replace(game=spec["game"])
-        demos = None
-    else:
-        demos = spec["demos"]
+    return cfg
+
+
+def holds_run_of(out: Path, spec: dict[str, Any]) -> bool:
+    """Whether `out` holds a run (config.json) of exactly the config `spec` makes."""
+    from dqfd.config import Config
+
+    try:
+        saved = json.loads((out / "config.json").read_text())["config"]
+        return Config.from_dict(saved) == job_config(spec)
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+
+
+def run_job(out: Path, spec: dict[str, Any], resume: bool = False) -> dict[str, Any]:
+    """Train `spec["preset"]` into `out`, evaluate it, and return (and write) the summary.
+
+    `resume`: continue from `out`'s checkpoint when it holds one of this same config.
+    """
+    cfg = job_config(spec)  # a bad spec fails here, before torch is imported
+    import torch
+
+    from dqfd.evaluate import evaluate
+    from dqfd.train import resume as resume_run
+    from dqfd.train import train
+
+    torch.set_num_threads(1)
+    device = spec.get("device", "cpu")
     t0 = time.monotonic()
-    result = train(cfg, out, demos=demos, device="cpu", preset=spec["preset"], progress=False)
+    if resume and (out / "checkpoint.pt").exists() and holds_run_of(out, spec):
+        result = resume_run(out, device=device, progress=False)
+    else:
+        demos = spec["demos"] if cfg.use_demos else None
+        result = train(cfg, out, demos=demos, device=device, preset=spec["preset"],
+                       progress=False)  # fmt: skip
     if result.interrupted:  # Ctrl-C: no done.json, so the sweep runs it again
-        print(f"interrupted at update {result.updates}; checkpoint in {out}", file=sys.stderr)
-        raise SystemExit(130)
+        raise RunInterrupted(f"interrupted at update {result.updates}; checkpoint in {out}")
     t_train = time.monotonic() - t0
     ev = evaluate(out, episodes=int(spec.get("eval_episodes", 10)), eps=cfg.eval_eps,
-                  seed=int(spec["seed"]), max_steps=spec.get("eval_max_steps"))  # fmt: skip
+                  seed=int(spec["seed"]), max_steps=spec.get("eval_max_steps"),
+                  device=device)  # fmt: skip
     summary = {
         "preset": spec["preset"],
         "seed": int(spec["seed"]),
@@ -68,7 +97,11 @@ def main(argv: list[str] | None = None) -> int:
     if len(args) != 2:
         print("usage: python -m experiments.job RUN_DIR SPEC_JSON", file=sys.stderr)
         return 2
-    s = run_job(Path(args[0]), json.loads(args[1]))
+    try:
+        s = run_job(Path(args[0]), json.loads(args[1]))
+    except RunInterrupted as e:
+        print(e, file=sys.stderr)
+        return 130
     print(f"{s['preset']} seed {s['seed']}: {s['updates']} updates, {s['steps']} steps, "
           f"eval {s['eval_mean']:.1f} in {s['train_seconds']:.0f} s")  # fmt: skip
     return 0

@@ -11,6 +11,8 @@ seed 1, ...) so that a sweep cut short has the same number of seeds for each pre
 is a subprocess (`python -m experiments.job`) with one torch thread, under `nice`; at most
 `--jobs` run at once. A run directory holding `done.json` is kept, so the command resumes a
 sweep; a run directory without it (an interrupted run) is started again from scratch.
+With `--ray [ADDRESS]` every run is a Ray task instead, on a cluster or a local Ray instance
+(experiments/ray_grid.py; experiments/README.md, "On a cluster").
 """
 
 from __future__ import annotations
@@ -130,6 +132,7 @@ class Job:
     preset: str
     seed: int
     out: Path
+    device: str = "cpu"
 
     def spec(self) -> dict[str, Any]:
         """What `experiments.job` needs to train and evaluate this run."""
@@ -141,6 +144,7 @@ class Job:
             "overrides": self.testbed.overrides,
             "eval_episodes": self.testbed.eval_episodes,
             "eval_max_steps": self.testbed.eval_max_steps,
+            "device": self.device,
         }
 
     def command(self) -> list[str]:
@@ -149,7 +153,7 @@ class Job:
         return [*nice, sys.executable, "-m", "experiments.job", str(self.out), spec]
 
 
-def plan(testbeds: list[Testbed], root: Path) -> list[Job]:
+def plan(testbeds: list[Testbed], root: Path, device: str = "cpu") -> list[Job]:
     """Every (testbed, seed, preset) not yet done, testbed by testbed, seed-major."""
     jobs = []
     for tb in testbeds:
@@ -157,7 +161,7 @@ def plan(testbeds: list[Testbed], root: Path) -> list[Job]:
             for p in tb.presets:
                 out = run_dir(root, tb.name, p, seed)
                 if not (out / "done.json").exists():
-                    jobs.append(Job(tb, p, seed, out))
+                    jobs.append(Job(tb, p, seed, out, device))
     return jobs
 
 
@@ -204,6 +208,22 @@ def execute(jobs: list[Job], parallel: int) -> int:
     return failures
 
 
+def _ray_options(args: argparse.Namespace) -> Any:
+    """`--ray` and its flags checked, and Ray importable (imported only here, under --ray)."""
+    from experiments import ray_grid
+
+    address = None if args.ray == "local" else args.ray
+    if address is not None and address != "auto" and ":" not in address:
+        raise ValueError(f"--ray {address}: expected HOST:PORT or auto (put --ray after the "
+                         "testbeds when it has no ADDRESS)")  # fmt: skip
+    if args.retries < 0 or args.cpus_per_run <= 0 or args.gpus_per_run < 0:
+        raise ValueError("--retries must be >= 0, --cpus-per-run > 0, --gpus-per-run >= 0")
+    ray_grid.import_ray(local=address is None)
+    storage = None if args.storage is None else Path(args.storage).resolve()
+    return ray_grid.RayOptions(address, args.jobs, args.cpus_per_run, args.gpus_per_run,
+                               args.retries, storage)  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("testbeds", nargs="+", help="names in experiments/configs/ or JSON paths")
@@ -212,10 +232,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=None, help="use only the first N seeds")
     ap.add_argument("--presets", default=None, help="comma-separated subset of the presets")
     ap.add_argument("--root", default=str(RUNS), help="where run directories go")
-    args = ap.parse_args(argv)
+    ap.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where runs train")
+    ap.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
+                    help="every run a Ray task: on the cluster at ADDRESS (HOST:PORT, or auto "
+                         "for RAY_ADDRESS), on a local Ray instance without ADDRESS")
+    ap.add_argument("--storage", metavar="DIR", help="with --ray: a directory every node can "
+                    "write; runs train there, and a retried run resumes from its checkpoint")
+    ap.add_argument("--cpus-per-run", type=float, default=1.0, help="with --ray (default 1)")
+    ap.add_argument("--gpus-per-run", type=float, default=1.0,
+                    help="with --ray and --device cuda (default 1; 0.5: two runs per GPU)")
+    ap.add_argument("--retries", type=int, default=3,
+                    help="with --ray: attempts after a run's worker or node died (default 3)")
+    args = ap.parse_args(argv)  # fmt: skip
     try:
         if args.jobs < 1 or args.scale <= 0:
             raise ValueError("--jobs must be >= 1 and --scale > 0")
+        ray_opts = _ray_options(args) if args.ray is not None else None
+        if ray_opts is None and args.storage is not None:
+            raise ValueError("--storage goes with --ray")
         tbs = [load_testbed(t).scaled(args.scale) for t in args.testbeds]
         if args.seeds is not None or args.presets is not None:
             keep = args.presets.split(",") if args.presets else None
@@ -230,13 +264,20 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[{tb.name}] {len(tb.presets)} presets x {len(tb.seeds)} seeds, budget "
                   f"{json.dumps(tb.overrides)}; random policy scores {rnd['mean']:.1f}",
                   flush=True)  # fmt: skip
-        jobs = plan(tbs, root)
-        print(f"{len(jobs)} runs to do, {args.jobs} at a time, into {root}", flush=True)
-        failures = execute(jobs, args.jobs)
+        jobs = plan(tbs, root, args.device)
+        if ray_opts is None:
+            print(f"{len(jobs)} runs to do, {args.jobs} at a time, into {root}", flush=True)
+            failures = execute(jobs, args.jobs)
+        else:
+            from experiments import ray_grid
+
+            print(f"{len(jobs)} runs to do on Ray ({ray_opts.address or 'a local instance'}), "
+                  f"into {root}", flush=True)  # fmt: skip
+            failures = ray_grid.execute(jobs, ray_opts)
     except (ValueError, OSError, subprocess.CalledProcessError) as e:
         print(f"Error: {e}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:  # the runs got Ctrl-C too and write their checkpoints
+    except KeyboardInterrupt:  # the runs got Ctrl-C too (or, on Ray, were cancelled)
         print("interrupted: finished runs are kept; run the command again to go on",
               file=sys.stderr)  # fmt: skip
         return 130

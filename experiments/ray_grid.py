@@ -1,0 +1,356 @@
+"""The grid on Ray: every (testbed, preset, seed) run is a Ray task, on a cluster or locally.
+
+    python -m experiments.run mountaincar cartpole --ray                # a local Ray instance
+    python -m experiments.run mountaincar cartpole --ray HEAD_IP:6379   # a cluster
+    python -m experiments.run mountaincar cartpole --ray auto           # the one in RAY_ADDRESS
+
+Imported by `experiments.run` only under `--ray`. What reaches the workers goes through Ray:
+the code as a `runtime_env` working_dir (this repository without run outputs or demo files),
+each testbed's demo file put once in the object store and cached on each node under its
+SHA-256, and each run's spec as the task's argument. A task runs in a fresh worker process
+(`max_calls=1`), under nice 10 with one torch thread, like the local runner's subprocess, in a
+scratch directory on its node (`<tmp>/dqfd-ray/runs/`, where its checkpoint and tb/ stay), or in
+`--storage DIR/<testbed>/<preset>-s<seed>` when given. It returns the run's small outputs
+(OUTPUTS), which the driver writes into the local runner's tree, done.json last.
+
+Faults: Ray retries a task whose worker or node dies (`max_retries`); with `--storage` the
+retry continues from the run's last checkpoint there. An exception raised by the run itself
+(a bad config) is not retried (`retry_exceptions=False`) and is reported once. Ctrl-C cancels
+every unfinished task (with `--storage` each running one first writes its checkpoint) and keeps
+every finished run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import socket
+import sys
+import tempfile
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from experiments.run import REPO, Job, _env
+
+RAY_VERSION = "2.61.0"  # the version tested here; pyproject's `ray` extra pins it
+INSTALL_HINT = f'--ray needs Ray: pip install "dqfd[ray]" (ray[default]=={RAY_VERSION})'
+# what a finished run ships back to the driver; checkpoint.pt and tb/ stay where they were made
+OUTPUTS = ("config.json", "metrics.csv", "episodes.csv", "curve.png", "model.pt", "done.json")
+# not shipped to the workers as code (demo files go through the object store)
+CODE_EXCLUDES = [
+    ".venv/", ".git/", "**/runs/", "experiments/demos/", "experiments/results/", "*.h5", "*.pt",
+    "*.mp4", "**/__pycache__/", ".pytest_cache/", ".ruff_cache/",
+]  # fmt: skip
+THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "SDL_VIDEODRIVER", "SDL_AUDIODRIVER")
+CANCEL_WAIT_S = 120.0  # how long Ctrl-C waits for running tasks to write their checkpoints
+
+
+class RayMissing(ValueError):
+    """Ray cannot be imported."""
+
+
+def import_ray(local: bool) -> Any:
+    """The `ray` module, or RayMissing with the install hint.
+
+    `local`: a local instance will be started; it then listens on 127.0.0.1 only (this must be
+    set before Ray is first imported).
+    """
+    if local:
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    try:
+        import ray
+    except ImportError:
+        raise RayMissing(INSTALL_HINT) from None
+    return ray
+
+
+@dataclass(frozen=True)
+class RayOptions:
+    """How the grid runs on Ray (the `--ray ...` flags of experiments.run)."""
+
+    address: str | None = None  # None: a local instance; "auto": RAY_ADDRESS
+    parallel: int = 2  # runs at once on a local instance (its CPUs = parallel * cpus_per_run)
+    cpus_per_run: float = 1.0
+    gpus_per_run: float = 1.0  # requested only when the runs' device is cuda
+    retries: int = 3  # Ray's max_retries: attempts after a worker or node died
+    storage: Path | None = None  # a directory every node can write: checkpoints, resumes
+
+
+def scratch_dir() -> Path:
+    """Where a worker node keeps demo files and (without --storage) run directories."""
+    return Path(tempfile.gettempdir()) / "dqfd-ray"
+
+
+# --- on a worker ----------------------------------------------------------------------------
+def _local_demos(digest: str, name: str, demo: list[Any]) -> Path:
+    """The testbed's demo file on this node, fetched from the object store once per node."""
+    import ray
+
+    path = scratch_dir() / "demos" / digest / name
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{name}.{os.getpid()}.tmp")
+        tmp.write_bytes(ray.get(demo[0]))
+        os.replace(tmp, path)
+    return path
+
+
+def run_task(
+    spec: dict[str, Any], where: str, demo: list[Any], storage: str | None, events: Any
+) -> dict[str, Any]:
+    """One run in this worker: train (or resume from --storage), evaluate, return OUTPUTS.
+
+    `where`: the run directory relative to the storage or scratch root; `demo`: [digest, name,
+    ObjectRef] of the demo file, nested so that a node fetches it only once.
+    """
+    import ray
+
+    from experiments.job import holds_run_of, run_job
+
+    # Ray starts workers at niceness 15 above the raylet (its worker_niceness): the local
+    # runner's `nice -n 10`, in effect
+    node = f"{ray.util.get_node_ip_address()} ({socket.gethostname()}, node "
+    node += f"{ray.get_runtime_context().get_node_id()[:8]})"
+    events.put((where, node, os.getpid()))
+    spec = {**spec, "demos": str(_local_demos(demo[0], demo[1], demo[2:]))}
+    out = (Path(storage) if storage else scratch_dir() / "runs") / where
+    t0 = time.monotonic()
+    how = "trained"
+    if storage and (out / "done.json").exists() and holds_run_of(out, spec):
+        how = "found finished in --storage"
+    else:
+        resumable = bool(storage) and (out / "checkpoint.pt").exists() and holds_run_of(out, spec)
+        if resumable:
+            how = "resumed from its checkpoint in --storage"
+        elif out.exists():  # an earlier attempt's partial run, or another config's
+            shutil.rmtree(out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        run_job(out, spec, resume=resumable)
+    files = {n: (out / n).read_bytes() for n in OUTPUTS if (out / n).exists()}
+    return {"files": files, "node": node, "dir": str(out), "how": how,
+            "seconds": time.monotonic() - t0}  # fmt: skip
+
+
+# --- on the driver --------------------------------------------------------------------------
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def write_outputs(out: Path, files: dict[str, bytes]) -> None:
+    """Place a finished run's files at `out`, all at once (a directory rename)."""
+    incoming = out.with_name(out.name + ".incoming")
+    if incoming.exists():
+        shutil.rmtree(incoming)
+    incoming.mkdir(parents=True)
+    for name, data in files.items():
+        if name != "done.json":
+            (incoming / name).write_bytes(data)
+    (incoming / "done.json").write_bytes(files["done.json"])  # last: it marks the run done
+    if out.exists():  # an interrupted local run's leftovers
+        shutil.rmtree(out)
+    os.replace(incoming, out)
+
+
+class _Tally:
+    """Runs done / total and failures: a bar on a terminal, a count on every result line."""
+
+    def __init__(self, total: int):
+        self.total, self.started, self.done, self.failed, self.running = total, 0, 0, 0, 0
+        self._progress: Any = None
+        if sys.stderr.isatty():
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self._progress = Progress(
+                TextColumn("grid"), BarColumn(), TextColumn("{task.description}"),
+                TimeElapsedColumn(), console=Console(stderr=True), transient=True,
+            )  # fmt: skip
+            self._task = self._progress.add_task(self.text(), total=total)
+            self._progress.start()
+
+    def text(self) -> str:
+        return f"{self.done}/{self.total} done, {self.failed} failed, {self.running} running"
+
+    def update(self) -> None:
+        if self._progress is not None:
+            self._progress.update(self._task, completed=self.done + self.failed,
+                                  description=self.text())  # fmt: skip
+
+    def close(self) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+            self._progress = None
+
+
+def _label(job: Job) -> str:
+    return f"{job.testbed.name} {job.preset} seed {job.seed}"
+
+
+def _log_path(job: Job) -> Path:
+    return job.out.parent / f"{job.out.name}.log"
+
+
+def _init(ray: Any, opts: RayOptions, demo_bytes: int) -> None:
+    env_vars = {k: v for k, v in _env().items() if k in THREAD_ENV}
+    runtime_env = {"working_dir": str(REPO), "excludes": CODE_EXCLUDES, "env_vars": env_vars}
+    if opts.address is None:
+        # the demo files once, plus the outputs of the runs in flight (model.pt is 13 MB on Atari)
+        store = max(100 << 20, 2 * demo_bytes + (32 << 20) * opts.parallel)
+        ray.init(num_cpus=opts.parallel * opts.cpus_per_run, include_dashboard=False,
+                 object_store_memory=store, runtime_env=runtime_env,
+                 log_to_driver=False)  # fmt: skip
+    else:
+        ray.init(address=opts.address, runtime_env=runtime_env, log_to_driver=False)
+
+
+def execute(jobs: list[Job], opts: RayOptions) -> int:
+    """Run `jobs` as Ray tasks, writing each finished run as the local runner does; failures.
+
+    Ctrl-C cancels what is left, keeps what finished, and raises KeyboardInterrupt.
+    """
+    if not jobs:
+        return 0
+    ray = import_ray(local=opts.address is None)
+    demo_files = sorted({j.testbed.demo_path for j in jobs})
+    _init(ray, opts, sum(p.stat().st_size for p in demo_files))
+    try:
+        gpus = any(j.device == "cuda" for j in jobs)
+        return _Grid(ray, opts, gpus).run(jobs, demo_files)
+    finally:
+        ray.shutdown()
+
+
+class _Grid:
+    """The driver's side of one grid: submit every task, then report starts and results."""
+
+    def __init__(self, ray: Any, opts: RayOptions, gpus: bool):
+        from ray.util.queue import Empty, Queue
+
+        self.ray, self.opts, self.empty = ray, opts, Empty
+        self.events = Queue(actor_options={"num_cpus": 0})  # the tasks' "started" messages
+        self.task = ray.remote(
+            num_cpus=opts.cpus_per_run,
+            num_gpus=opts.gpus_per_run if gpus else 0,
+            max_retries=opts.retries,  # a dead worker or node: run it again
+            retry_exceptions=False,  # a run that raises (a bad config) would fail again
+            max_calls=1,  # a fresh process per run, as the local runner's subprocess
+        )(run_task)
+        self.refs: dict[Any, Job] = {}
+        self.where: dict[str, Job] = {}
+        self.starts: Counter[str] = Counter()
+
+    def run(self, jobs: list[Job], demo_files: list[Path]) -> int:
+        ray = self.ray
+        res = ray.cluster_resources()
+        print(f"ray: {len(ray.nodes())} node(s), {res.get('CPU', 0):g} CPUs, "
+              f"{res.get('GPU', 0):g} GPUs", flush=True)  # fmt: skip
+        demos = {p: [_digest(p), p.name, ray.put(p.read_bytes())] for p in demo_files}
+        storage = None if self.opts.storage is None else str(self.opts.storage)
+        for j in jobs:  # submitted seed-major, as planned; Ray starts them in that order
+            where = f"{j.testbed.name}/{j.out.name}"
+            if storage is None:  # scratch runs of drivers with different --root kept apart
+                root_id = f"{socket.gethostname()}:{j.out.parent.parent.resolve()}"
+                where = f"{hashlib.sha1(root_id.encode()).hexdigest()[:12]}/{where}"
+            ref = self.task.options(name=f"{j.testbed.name}/{j.out.name}").remote(
+                j.spec(), where, demos[j.testbed.demo_path], storage, self.events
+            )
+            self.refs[ref], self.where[where] = j, j
+        self.tally = _Tally(len(jobs))
+        try:
+            while self.refs:
+                ready, _ = ray.wait(list(self.refs), num_returns=len(self.refs), timeout=0.5)
+                self.drain()
+                for ref in ready:
+                    self.settle(ref)
+                self.tally.update()
+            return self.tally.failed
+        except KeyboardInterrupt:
+            self.tally.close()
+            self.cancel(graceful=storage is not None)
+            raise
+        finally:
+            self.tally.close()
+
+    def drain(self) -> None:
+        """Print a line for every task that started (or started again after a death)."""
+        while True:
+            try:
+                where, node, pid = self.events.get_nowait()
+            except self.empty:
+                return
+            job = self.where[where]
+            self.starts[where] += 1
+            n = self.starts[where]
+            if n == 1:
+                self.tally.running += 1
+                self.tally.started += 1
+                print(f"[{self.tally.started}/{self.tally.total}] start {_label(job)} on {node}, "
+                      f"pid {pid}", flush=True)  # fmt: skip
+            else:
+                print(f"    retry {_label(job)} on {node}, pid {pid}: attempt {n}, the previous "
+                      "worker died", flush=True)  # fmt: skip
+
+    def settle(self, ref: Any, cancelling: bool = False) -> None:
+        """Write a finished run's outputs, or report its failure."""
+        ray, job, t = self.ray, self.refs.pop(ref), self.tally
+        t.running = max(0, t.running - 1)
+        try:
+            r = ray.get(ref)
+        except (ray.exceptions.TaskCancelledError, ray.exceptions.RayError) as e:
+            if cancelling or isinstance(e, ray.exceptions.TaskCancelledError):
+                return
+            t.failed += 1
+            _log_path(job).parent.mkdir(parents=True, exist_ok=True)
+            _log_path(job).write_text(f"{e}\n")
+            if isinstance(e, ray.exceptions.RayTaskError):  # the run raised: not retried
+                why = str(e.cause if e.cause is not None else e).strip().splitlines()[-1]
+            else:  # its worker or node died on every attempt
+                why = f"{type(e).__name__} after {self.opts.retries + 1} attempts"
+            print(f"    FAILED {_label(job)}: {why}; see {_log_path(job)} [{t.text()}]",
+                  flush=True)  # fmt: skip
+            return
+        out = job.out
+        if not (Path(r["dir"]).resolve() == out.resolve() and (out / "done.json").exists()):
+            write_outputs(out, r["files"])  # (--storage may be --root on a shared filesystem)
+        _log_path(job).write_text(
+            f"ray: {r['how']} on {r['node']} in {r['seconds']:.0f} s; "
+            f"its run directory there: {r['dir']}\n"
+        )
+        t.done += 1
+        done = json.loads(r["files"]["done.json"])
+        how = "" if r["how"] == "trained" else f", {r['how']}"
+        print(f"    done  {_label(job)} on {r['node']} in {r['seconds']:.0f} s: eval "
+              f"{done['eval_mean']:.1f}, {done['episodes']} training episodes{how} "
+              f"[{t.text()}]", flush=True)  # fmt: skip
+
+    def cancel(self, graceful: bool) -> None:
+        """Cancel every unfinished task; `graceful`: running ones first write checkpoints."""
+        ray = self.ray
+        print(f"interrupted: cancelling {len(self.refs)} unfinished run(s); finished runs are "
+              "kept", file=sys.stderr, flush=True)  # fmt: skip
+        for ref in self.refs:
+            ray.cancel(ref, force=not graceful)  # not forced: SIGINT, the trainer checkpoints
+        if graceful:
+            print(f"waiting up to {CANCEL_WAIT_S:.0f} s for the running runs to write their "
+                  "checkpoints into --storage (Ctrl-C again: stop now)", file=sys.stderr,
+                  flush=True)  # fmt: skip
+            t_end = time.monotonic() + CANCEL_WAIT_S
+            try:
+                while self.refs and time.monotonic() < t_end:
+                    ready, _ = ray.wait(list(self.refs), num_returns=len(self.refs),
+                                        timeout=0.5)  # fmt: skip
+                    for ref in ready:
+                        self.settle(ref, cancelling=True)
+            except KeyboardInterrupt:
+                pass
+            for ref in self.refs:
+                ray.cancel(ref, force=True)
