@@ -1,0 +1,384 @@
+"""The experiment grid on Ray (experiments/ray_grid.py) against the local runner.
+
+A tiny grid (2 vector-env testbeds x 2 presets x 2 seeds, a few hundred updates a run) runs
+once with the local process pool; a local Ray instance and a two-node cluster on localhost
+(`ray start --head` plus `ray start --address`) must give the same done.json scores and model.pt
+weights, also when a task's worker is killed (found through Ray's state API). Every Ray process
+is stopped by the PIDs the tests started, also on failure. `-m "not cluster"` skips the cluster.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import torch
+
+from experiments import run
+
+REPO = Path(__file__).resolve().parents[1]
+RAY_BIN = Path(sys.executable).with_name("ray")
+# keep Ray on 127.0.0.1 (not the machine's network address) and its object store small
+RAY_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0"}
+STORE = str(100 << 20)
+BUDGET = {"pretrain_updates": 60, "steps": 150, "lr": 0.001, "target_update": 50,
+          "replay_capacity": 1000, "checkpoint_every": 50, "log_every": 50}  # fmt: skip
+
+
+@dataclass
+class Grid:
+    dir: Path
+    configs: list[str]  # testbed JSON paths: tmc (MountainCar), tcp (CartPole)
+    local: Path  # the local runner's root, every run done
+
+    def testbed(self, name: str, **changes: object) -> str:
+        """A variant of testbed `name` written beside it; its path."""
+        cfg = {**json.loads((self.dir / "tmc.json").read_text()), **changes, "name": name}
+        path = self.dir / f"{name}.json"
+        path.write_text(json.dumps(cfg))
+        return str(path)
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory: pytest.TempPathFactory) -> Grid:
+    from conftest import write_demos
+
+    d = tmp_path_factory.mktemp("grid")
+    configs = []
+    for name, game, scripted in (("tmc", "MountainCar-v0", "mountaincar"),
+                                 ("tcp", "CartPole-v1", "cartpole")):  # fmt: skip
+        write_demos(d / f"{name}.h5", game, 2, max_steps=None, scripted=scripted)
+        cfg = {"name": name, "title": name, "game": game, "demos": str(d / f"{name}.h5"),
+               "record": [], "presets": ["dqfd", "pdd-dqn"], "seeds": [0, 1],
+               "overrides": BUDGET, "eval_episodes": 1, "eval_max_steps": 100,
+               "first_steps": 100}  # fmt: skip
+        (d / f"{name}.json").write_text(json.dumps(cfg))
+        configs.append(str(d / f"{name}.json"))
+    local = d / "local"
+    assert run.main([*configs, "--root", str(local), "--jobs", "2"]) == 0
+    return Grid(d, configs, local)
+
+
+def assert_same_runs(a: Path, b: Path, runs: list[str]) -> None:
+    """Runs `runs` (testbed/preset-sN) of roots `a` and `b`: same scores, episodes, weights."""
+    for r in runs:
+        da, db = (json.loads((root / r / "done.json").read_text()) for root in (a, b))
+        for k in ("eval_scores", "updates", "steps", "episodes"):
+            assert da[k] == db[k], (r, k)
+        assert (a / r / "episodes.csv").read_text() == (b / r / "episodes.csv").read_text(), r
+        wa, wb = (torch.load(root / r / "model.pt", weights_only=False)["online"]
+                  for root in (a, b))  # fmt: skip
+        assert wa.keys() == wb.keys()
+        for k in wa:
+            assert torch.equal(wa[k], wb[k]), (r, k)
+
+
+def all_runs(grid: Grid, seeds: tuple[int, ...] = (0, 1)) -> list[str]:
+    return [f"{tb}/{p}-s{s}" for tb in ("tmc", "tcp") for s in seeds for p in ("dqfd", "pdd-dqn")]
+
+
+def ray_env(tmp: Path) -> dict[str, str]:
+    """The environment of Ray's processes and drivers: their temp files all under `tmp`."""
+    return {**os.environ, **RAY_ENV, "RAY_TMPDIR": str(tmp), "TMPDIR": str(tmp)}
+
+
+def processes_of(marker: str, sessions: tuple[int, ...] = ()) -> list[int]:
+    """Live processes whose command line names `marker` or that are in one of `sessions`."""
+    pids = []
+    for p in Path("/proc").iterdir():
+        if not p.name.isdigit() or int(p.name) == os.getpid():
+            continue
+        try:
+            cmd = (p / "cmdline").read_bytes()
+            fields = (p / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z" and (marker.encode() in cmd or int(fields[3]) in sessions):
+            pids.append(int(p.name))
+    return pids
+
+
+def kill_all(pids: list[int]) -> None:
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+def driver(args: list[str], env: dict[str, str]) -> subprocess.Popen[str]:
+    """`python -m experiments.run ARGS` as a user runs it."""
+    cmd = [sys.executable, "-m", "experiments.run", *args]
+    return subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)  # fmt: skip
+
+
+def finish(proc: subprocess.Popen[str], timeout: float = 300) -> tuple[int, str]:
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+        pytest.fail(f"driver timed out:\n{out}")
+    return proc.returncode, out
+
+
+def test_missing_ray_is_one_line_install_hint(
+    grid: Grid, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    monkeypatch.setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # what --ray sets, undone
+    assert run.main([grid.configs[0], "--root", str(grid.local), "--ray"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and 'pip install "dqfd[ray]"' in err
+    assert run.main([grid.configs[0], "--root", str(grid.local), "--storage", "/x"]) == 1
+    assert "--storage goes with --ray" in capsys.readouterr().err
+    # `--ray mountaincar`: a testbed name where the address goes
+    assert run.main([grid.configs[0], "--ray", "tmc"]) == 1
+    assert "expected HOST:PORT or auto" in capsys.readouterr().err
+
+
+def test_without_ray_flag_ray_is_not_imported(grid: Grid) -> None:
+    code = ("import sys; from experiments import run; "
+            f"rc = run.main([{grid.configs[0]!r}, '--root', {str(grid.local)!r}]); "
+            "print(rc, 'ray' in sys.modules, 'experiments.ray_grid' in sys.modules)")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
+                         check=True).stdout  # fmt: skip
+    assert "0 runs to do" in out and out.strip().endswith("0 False False")
+
+
+def test_local_ray_instance_gives_the_local_runners_results(grid: Grid) -> None:
+    pytest.importorskip("ray")
+    tmp = Path(tempfile.mkdtemp(prefix="rl", dir="/tmp"))  # short: Ray's socket paths
+    try:
+        root = grid.dir / "local-ray"
+        rc, out = finish(driver([*grid.configs, "--root", str(root), "--jobs", "2", "--ray"],
+                                ray_env(tmp)))  # fmt: skip
+        assert rc == 0, out
+        assert "8 runs to do on Ray (a local instance)" in out and "all runs done" in out
+        assert out.count("] start ") == 8 and out.count("    done  ") == 8
+        assert "[8/8 done, 0 failed, 0 running]" in out
+        assert_same_runs(grid.local, root, all_runs(grid))
+        for r in all_runs(grid):  # the small outputs came back; the checkpoint stayed
+            assert sorted(p.name for p in (root / r).iterdir()) == sorted(
+                ["config.json", "metrics.csv", "episodes.csv", "curve.png", "model.pt",
+                 "done.json"])  # fmt: skip
+            assert "ray: trained on 127.0.0.1" in (root / f"{r}.log").read_text()
+        assert list(tmp.glob("dqfd-ray/runs/*/tmc/dqfd-s0/checkpoint.pt"))
+        rc, out = finish(driver([*grid.configs, "--root", str(root), "--ray"], ray_env(tmp)))
+        assert rc == 0 and "0 runs to do" in out  # a finished grid is kept
+    finally:
+        left = processes_of(str(tmp))
+        kill_all(left)
+        shutil.rmtree(tmp, ignore_errors=True)
+    assert not left, f"Ray processes left running: {left}"
+
+
+# --- a two-node cluster on localhost ---------------------------------------------------------
+@dataclass
+class Cluster:
+    address: str
+    dashboard: str
+    env: dict[str, str]
+    tmp: Path
+
+
+def free_ports(n: int) -> list[int]:
+    socks = [socket.socket() for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def node_ports() -> list[str]:
+    """Ports a node would otherwise take at fixed defaults, so two nodes fit on one host."""
+    names = ("--node-manager-port", "--object-manager-port", "--metrics-export-port",
+             "--dashboard-agent-listen-port", "--dashboard-agent-grpc-port",
+             "--runtime-env-agent-port")  # fmt: skip
+    ports = free_ports(len(names))
+    return [x for name, port in zip(names, ports, strict=True) for x in (name, str(port))]
+
+
+def wait_for_nodes(dashboard: str, n: int, procs: list[subprocess.Popen[bytes]]) -> None:
+    from ray.util.state import list_nodes
+
+    t_end = time.monotonic() + 90
+    while time.monotonic() < t_end:
+        assert all(p.poll() is None for p in procs), "ray start exited"
+        try:
+            if len(list_nodes(address=dashboard, filters=[("state", "=", "ALIVE")])) >= n:
+                return
+        except Exception:  # the dashboard is not up yet
+            pass
+        time.sleep(0.5)
+    pytest.fail(f"the cluster did not reach {n} nodes")
+
+
+def stop(procs: list[subprocess.Popen[bytes]], tmp: Path) -> list[int]:
+    """Stop `ray start --block` processes (they stop what they started); kill what is left."""
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for p in procs:
+        try:
+            p.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            p.kill()
+    time.sleep(1)
+    left = processes_of(str(tmp), tuple(p.pid for p in procs))
+    kill_all(left)
+    return left
+
+
+@pytest.fixture(scope="module")
+def cluster() -> Iterator[Cluster]:
+    pytest.importorskip("ray")
+    tmp = Path(tempfile.mkdtemp(prefix="rc", dir="/tmp"))
+    env = ray_env(tmp)
+    gcs, dash, client = free_ports(3)
+    common = ["--block", "--num-cpus", "1", "--object-store-memory", STORE,
+              "--node-ip-address", "127.0.0.1", "--disable-usage-stats"]  # fmt: skip
+    procs: list[subprocess.Popen[bytes]] = []
+
+    def start(args: list[str], log: str) -> None:
+        with (tmp / log).open("wb") as f:
+            procs.append(subprocess.Popen([str(RAY_BIN), "start", *args, *common, *node_ports()],
+                                          env=env, stdout=f, stderr=subprocess.STDOUT,
+                                          start_new_session=True))  # fmt: skip
+
+    url = f"http://127.0.0.1:{dash}"
+    try:
+        start(["--head", "--port", str(gcs), "--include-dashboard", "true", "--dashboard-host",
+               "127.0.0.1", "--dashboard-port", str(dash), "--ray-client-server-port",
+               str(client), "--temp-dir", str(tmp / "ray")], "head.log")  # fmt: skip
+        wait_for_nodes(url, 1, procs)
+        start(["--address", f"127.0.0.1:{gcs}"], "worker.log")
+        wait_for_nodes(url, 2, procs)
+        yield Cluster(f"127.0.0.1:{gcs}", url, env, tmp)
+    finally:
+        left = stop(procs, tmp)
+        shutil.rmtree(tmp, ignore_errors=True)
+    assert not left, f"Ray processes left running after ray start stopped: {left}"
+
+
+def running_task(c: Cluster, name: str, proc: subprocess.Popen[str]) -> int:
+    """The worker PID of the running task `name` (testbed/preset-sN), from the state API."""
+    from ray.util.state import list_tasks
+
+    t_end = time.monotonic() + 120
+    while time.monotonic() < t_end and proc.poll() is None:
+        try:
+            tasks = list_tasks(address=c.dashboard, filters=[("name", "=", name),
+                                                             ("state", "=", "RUNNING")])
+        except Exception:
+            tasks = []
+        if tasks and tasks[0].worker_pid:
+            return int(tasks[0].worker_pid)
+        time.sleep(0.1)
+    pytest.fail(f"task {name} never ran: {finish(proc)[1]}")
+
+
+def attempts(c: Cluster, name: str) -> list[tuple[int, str]]:
+    from ray.util.state import list_tasks
+
+    tasks = list_tasks(address=c.dashboard, filters=[("name", "=", name)], detail=True)
+    return sorted((t.attempt_number, t.state) for t in tasks)
+
+
+def wait_for(path_glob: Path, proc: subprocess.Popen[str], timeout: float = 120) -> None:
+    t_end = time.monotonic() + timeout
+    while not list(path_glob.parent.glob(path_glob.name)):
+        if time.monotonic() > t_end or proc.poll() is not None:
+            pytest.fail(f"{path_glob} never appeared: {finish(proc)[1]}")
+        time.sleep(0.02)
+
+
+@pytest.mark.cluster
+def test_cluster_runs_the_grid_and_retries_a_killed_worker(grid: Grid, cluster: Cluster) -> None:
+    root = grid.dir / "cluster"
+    proc = driver([*grid.configs, "--root", str(root), "--seeds", "1", "--ray", cluster.address],
+                  cluster.env)  # fmt: skip
+    pid = running_task(cluster, "tmc/dqfd-s0", proc)
+    wait_for(cluster.tmp / "dqfd-ray/runs/*/tmc/dqfd-s0/config.json", proc)  # mid-run
+    os.kill(pid, signal.SIGKILL)
+    rc, out = finish(proc)
+    assert rc == 0, out
+    assert "ray: 2 node(s), 2 CPUs" in out and "4 runs to do on Ray (127.0.0.1:" in out
+    assert "retry tmc dqfd seed 0 on 127.0.0.1" in out and "attempt 2" in out
+    nodes = {line.split("node ")[1][:8] for line in out.splitlines() if "    done  " in line}
+    assert len(nodes) == 2, out  # the runs spread over both nodes
+    assert attempts(cluster, "tmc/dqfd-s0") == [(0, "FAILED"), (1, "FINISHED")]
+    assert_same_runs(grid.local, root, all_runs(grid, seeds=(0,)))
+
+
+@pytest.mark.cluster
+def test_killed_run_resumes_from_its_checkpoint_in_storage(grid: Grid, cluster: Cluster) -> None:
+    root, storage = grid.dir / "storage-root", grid.dir / "storage"
+    proc = driver([grid.configs[0], "--root", str(root), "--presets", "dqfd", "--seeds", "1",
+                   "--ray", cluster.address, "--storage", str(storage)], cluster.env)  # fmt: skip
+    pid = running_task(cluster, "tmc/dqfd-s0", proc)
+    wait_for(storage / "tmc/dqfd-s0/checkpoint.pt", proc)
+    os.kill(pid, signal.SIGKILL)
+    rc, out = finish(proc)
+    assert rc == 0, out
+    assert "attempt 2" in out and "resumed from its checkpoint in --storage" in out
+    assert attempts(cluster, "tmc/dqfd-s0") == [(0, "FAILED"), (1, "FINISHED")]
+    assert_same_runs(grid.local, root, ["tmc/dqfd-s0"])
+    assert (storage / "tmc/dqfd-s0/checkpoint.pt").exists()  # the checkpoint stays in storage
+    assert not (root / "tmc/dqfd-s0/checkpoint.pt").exists()
+
+
+@pytest.mark.cluster
+def test_a_run_that_fails_on_its_own_is_reported_once(grid: Grid, cluster: Cluster) -> None:
+    cfg = grid.testbed("tbad", presets=["no-such-preset"], seeds=[0])
+    proc = driver([cfg, "--root", str(grid.dir / "bad"), "--ray", cluster.address], cluster.env)
+    rc, out = finish(proc)
+    assert rc == 1 and "1 run(s) failed" in out
+    assert out.count("FAILED tbad no-such-preset seed 0: ValueError: unknown preset") == 1, out
+    assert "retry" not in out
+    assert attempts(cluster, "tbad/no-such-preset-s0") == [(0, "FAILED")]  # not retried
+    assert "unknown preset" in (grid.dir / "bad/tbad/no-such-preset-s0.log").read_text()
+    assert not (grid.dir / "bad/tbad/no-such-preset-s0").exists()
+
+
+@pytest.mark.cluster
+def test_ctrl_c_cancels_keeps_finished_runs_and_the_rerun_resumes(
+    grid: Grid, cluster: Cluster
+) -> None:
+    # imitation (60 pre-training updates) ends long before dqfd (60 + 1,500 steps)
+    cfg = grid.testbed("tlong", presets=["imitation", "dqfd"], seeds=[0],
+                       overrides={**BUDGET, "steps": 1500, "checkpoint_every": 0})  # fmt: skip
+    root, storage = grid.dir / "ctrl-c", grid.dir / "ctrl-c-storage"
+    args = [cfg, "--root", str(root), "--ray", cluster.address, "--storage", str(storage)]
+    proc = driver(args, cluster.env)
+    wait_for(root / "tlong/imitation-s0/done.json", proc)
+    proc.send_signal(signal.SIGINT)
+    rc, out = finish(proc, timeout=120)
+    assert rc == 130, out
+    assert "interrupted: cancelling 1 unfinished run(s)" in out
+    assert not (root / "tlong/dqfd-s0").exists()
+    # the running dqfd run wrote its checkpoint (checkpoint_every 0: only on stop or end)
+    assert (storage / "tlong/dqfd-s0/checkpoint.pt").exists()
+    assert not (storage / "tlong/dqfd-s0/done.json").exists()
+    from ray.util.state import list_tasks
+
+    assert not list_tasks(address=cluster.dashboard, filters=[("state", "=", "RUNNING")])
+    rc, out = finish(driver(args, cluster.env))
+    assert rc == 0, out
+    assert "1 runs to do" in out and "resumed from its checkpoint in --storage" in out
+    done = json.loads((root / "tlong/dqfd-s0/done.json").read_text())
+    assert done["steps"] == 1500 and done["updates"] == 1560
