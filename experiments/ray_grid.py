@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import shutil
 import socket
@@ -42,10 +43,8 @@ INSTALL_HINT = f'--ray needs Ray: pip install "dqfd[ray]" (ray[default]=={RAY_VE
 # what a finished run ships back to the driver; checkpoint.pt and tb/ stay where they were made
 OUTPUTS = ("config.json", "metrics.csv", "episodes.csv", "curve.png", "model.pt", "done.json")
 # not shipped to the workers as code (demo files go through the object store)
-CODE_EXCLUDES = [
-    ".venv/", ".git/", "**/runs/", "experiments/demos/", "experiments/results/", "*.h5", "*.pt",
-    "*.mp4", "**/__pycache__/", ".pytest_cache/", ".ruff_cache/",
-]  # fmt: skip
+# (beside .git/, .venv/ and what .gitignore lists, which Ray leaves out itself)
+CODE_EXCLUDES = ["experiments/results/", "*.h5", "*.pt", "*.mp4", "*.png"]
 THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "SDL_VIDEODRIVER", "SDL_AUDIODRIVER")
 CANCEL_WAIT_S = 120.0  # how long Ctrl-C waits for running tasks to write their checkpoints
 
@@ -86,27 +85,44 @@ def scratch_dir() -> Path:
     return Path(tempfile.gettempdir()) / "dqfd-ray"
 
 
-# --- on a worker ----------------------------------------------------------------------------
-def _local_demos(digest: str, name: str, demo: list[Any]) -> Path:
-    """The testbed's demo file on this node, fetched from the object store once per node."""
-    import ray
+class Events:
+    """The tasks' "started" messages to the driver, kept by an actor until the driver takes them.
 
+    Tasks call it without waiting: a task blocked in `ray.get` lends its CPU to the next task.
+    """
+
+    def __init__(self) -> None:
+        self.items: list[tuple[str, str, int]] = []
+
+    def put(self, item: tuple[str, str, int]) -> None:
+        self.items.append(item)
+
+    def take(self) -> list[tuple[str, str, int]]:
+        items, self.items = self.items, []
+        return items
+
+
+# --- on a worker ----------------------------------------------------------------------------
+def _local_demos(digest: str, name: str, data: bytes) -> Path:
+    """The testbed's demo file on this node: one copy per node, named by its SHA-256."""
     path = scratch_dir() / "demos" / digest / name
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{name}.{os.getpid()}.tmp")
-        tmp.write_bytes(ray.get(demo[0]))
+        tmp.write_bytes(data)
         os.replace(tmp, path)
     return path
 
 
 def run_task(
-    spec: dict[str, Any], where: str, demo: list[Any], storage: str | None, events: Any
+    spec: dict[str, Any], where: str, demo: tuple[str, str], data: bytes, storage: str | None,
+    events: Any,
 ) -> dict[str, Any]:
     """One run in this worker: train (or resume from --storage), evaluate, return OUTPUTS.
 
-    `where`: the run directory relative to the storage or scratch root; `demo`: [digest, name,
-    ObjectRef] of the demo file, nested so that a node fetches it only once.
+    `where`: the run directory below the storage or scratch root; `demo`: the demo file's
+    digest and name; `data`: its bytes, from the object store (an argument, fetched before the
+    task starts).
     """
     import ray
 
@@ -116,8 +132,8 @@ def run_task(
     # runner's `nice -n 10`, in effect
     node = f"{ray.util.get_node_ip_address()} ({socket.gethostname()}, node "
     node += f"{ray.get_runtime_context().get_node_id()[:8]})"
-    events.put((where, node, os.getpid()))
-    spec = {**spec, "demos": str(_local_demos(demo[0], demo[1], demo[2:]))}
+    events.put.remote((where, node, os.getpid()))  # not waited for
+    spec = {**spec, "demos": str(_local_demos(*demo, data))}
     out = (Path(storage) if storage else scratch_dir() / "runs") / where
     t0 = time.monotonic()
     how = "trained"
@@ -202,14 +218,16 @@ def _log_path(job: Job) -> Path:
 def _init(ray: Any, opts: RayOptions, demo_bytes: int) -> None:
     env_vars = {k: v for k, v in _env().items() if k in THREAD_ENV}
     runtime_env = {"working_dir": str(REPO), "excludes": CODE_EXCLUDES, "env_vars": env_vars}
+    quiet = {"log_to_driver": False, "logging_level": logging.WARNING}  # the grid prints its own
+    # (and leaving out .git/ and .venv/ is what we want, not worth a warning)
+    logging.getLogger("ray._private.runtime_env.working_dir").setLevel(logging.ERROR)
     if opts.address is None:
         # the demo files once, plus the outputs of the runs in flight (model.pt is 13 MB on Atari)
         store = max(100 << 20, 2 * demo_bytes + (32 << 20) * opts.parallel)
         ray.init(num_cpus=opts.parallel * opts.cpus_per_run, include_dashboard=False,
-                 object_store_memory=store, runtime_env=runtime_env,
-                 log_to_driver=False)  # fmt: skip
+                 object_store_memory=store, runtime_env=runtime_env, **quiet)  # fmt: skip
     else:
-        ray.init(address=opts.address, runtime_env=runtime_env, log_to_driver=False)
+        ray.init(address=opts.address, runtime_env=runtime_env, **quiet)
 
 
 def execute(jobs: list[Job], opts: RayOptions) -> int:
@@ -233,10 +251,8 @@ class _Grid:
     """The driver's side of one grid: submit every task, then report starts and results."""
 
     def __init__(self, ray: Any, opts: RayOptions, gpus: bool):
-        from ray.util.queue import Empty, Queue
-
-        self.ray, self.opts, self.empty = ray, opts, Empty
-        self.events = Queue(actor_options={"num_cpus": 0})  # the tasks' "started" messages
+        self.ray, self.opts = ray, opts
+        self.events = ray.remote(num_cpus=0)(Events).remote()
         self.task = ray.remote(
             num_cpus=opts.cpus_per_run,
             num_gpus=opts.gpus_per_run if gpus else 0,
@@ -251,9 +267,9 @@ class _Grid:
     def run(self, jobs: list[Job], demo_files: list[Path]) -> int:
         ray = self.ray
         res = ray.cluster_resources()
-        print(f"ray: {len(ray.nodes())} node(s), {res.get('CPU', 0):g} CPUs, "
-              f"{res.get('GPU', 0):g} GPUs", flush=True)  # fmt: skip
-        demos = {p: [_digest(p), p.name, ray.put(p.read_bytes())] for p in demo_files}
+        print(f"ray: job {ray.get_runtime_context().get_job_id()}, {len(ray.nodes())} node(s), "
+              f"{res.get('CPU', 0):g} CPUs, {res.get('GPU', 0):g} GPUs", flush=True)  # fmt: skip
+        demos = {p: ((_digest(p), p.name), ray.put(p.read_bytes())) for p in demo_files}
         storage = None if self.opts.storage is None else str(self.opts.storage)
         for j in jobs:  # submitted seed-major, as planned; Ray starts them in that order
             where = f"{j.testbed.name}/{j.out.name}"
@@ -261,7 +277,7 @@ class _Grid:
                 root_id = f"{socket.gethostname()}:{j.out.parent.parent.resolve()}"
                 where = f"{hashlib.sha1(root_id.encode()).hexdigest()[:12]}/{where}"
             ref = self.task.options(name=f"{j.testbed.name}/{j.out.name}").remote(
-                j.spec(), where, demos[j.testbed.demo_path], storage, self.events
+                j.spec(), where, *demos[j.testbed.demo_path], storage, self.events
             )
             self.refs[ref], self.where[where] = j, j
         self.tally = _Tally(len(jobs))
@@ -282,11 +298,7 @@ class _Grid:
 
     def drain(self) -> None:
         """Print a line for every task that started (or started again after a death)."""
-        while True:
-            try:
-                where, node, pid = self.events.get_nowait()
-            except self.empty:
-                return
+        for where, node, pid in self.ray.get(self.events.take.remote()):
             job = self.where[where]
             self.starts[where] += 1
             n = self.starts[where]
@@ -312,7 +324,8 @@ class _Grid:
             _log_path(job).parent.mkdir(parents=True, exist_ok=True)
             _log_path(job).write_text(f"{e}\n")
             if isinstance(e, ray.exceptions.RayTaskError):  # the run raised: not retried
-                why = str(e.cause if e.cause is not None else e).strip().splitlines()[-1]
+                cause = e.cause if e.cause is not None else e
+                why = f"{type(cause).__name__}: {str(cause).strip().splitlines()[-1]}"
             else:  # its worker or node died on every attempt
                 why = f"{type(e).__name__} after {self.opts.retries + 1} attempts"
             print(f"    FAILED {_label(job)}: {why}; see {_log_path(job)} [{t.text()}]",

@@ -5,6 +5,11 @@ once with the local process pool; a local Ray instance and a two-node cluster on
 (`ray start --head` plus `ray start --address`) must give the same done.json scores and model.pt
 weights, also when a task's worker is killed (found through Ray's state API). Every Ray process
 is stopped by the PIDs the tests started, also on failure. `-m "not cluster"` skips the cluster.
+
+Addresses: a local instance listens on 127.0.0.1 only (RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0, as
+the runner sets it). A multi-node cluster needs that switch on, and then Ray rewrites 127.0.0.1
+to the machine's network address; the cluster's nodes are 127.0.0.2 and 127.0.0.3 instead,
+loopback addresses Ray keeps, so no traffic leaves the loopback range.
 """
 
 from __future__ import annotations
@@ -29,8 +34,6 @@ from experiments import run
 
 REPO = Path(__file__).resolve().parents[1]
 RAY_BIN = Path(sys.executable).with_name("ray")
-# keep Ray on 127.0.0.1 (not the machine's network address) and its object store small
-RAY_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0"}
 STORE = str(100 << 20)
 BUDGET = {"pretrain_updates": 60, "steps": 150, "lr": 0.001, "target_update": 50,
           "replay_capacity": 1000, "checkpoint_every": 50, "log_every": 50}  # fmt: skip
@@ -88,9 +91,11 @@ def all_runs(grid: Grid, seeds: tuple[int, ...] = (0, 1)) -> list[str]:
     return [f"{tb}/{p}-s{s}" for tb in ("tmc", "tcp") for s in seeds for p in ("dqfd", "pdd-dqn")]
 
 
-def ray_env(tmp: Path) -> dict[str, str]:
+def ray_env(tmp: Path, local: bool) -> dict[str, str]:
     """The environment of Ray's processes and drivers: their temp files all under `tmp`."""
-    return {**os.environ, **RAY_ENV, "RAY_TMPDIR": str(tmp), "TMPDIR": str(tmp)}
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "RAY_TMPDIR": str(tmp),
+           "TMPDIR": str(tmp), "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0" if local else "1"}
+    return env
 
 
 def processes_of(marker: str, sessions: tuple[int, ...] = ()) -> list[int]:
@@ -117,11 +122,34 @@ def kill_all(pids: list[int]) -> None:
             pass
 
 
+def command_lines(pids: list[int]) -> str:
+    lines = []
+    for pid in pids:
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes()[:120].rstrip(b"\0")
+            lines.append(f"{pid}: {cmd!r}")
+        except OSError:
+            pass
+    return "; ".join(lines)
+
+
+def stop_leftovers(marker: str, sessions: tuple[int, ...] = ()) -> str:
+    """Wait up to 15 s for Ray's processes to exit (idle workers see their raylet gone); kill
+    what is left. Returns the command lines of those that had to be killed."""
+    t_end = time.monotonic() + 15
+    while (left := processes_of(marker, sessions)) and time.monotonic() < t_end:
+        time.sleep(0.25)
+    names = command_lines(left)
+    kill_all(left)
+    return names
+
+
 def driver(args: list[str], env: dict[str, str]) -> subprocess.Popen[str]:
-    """`python -m experiments.run ARGS` as a user runs it."""
+    """`python -m experiments.run ARGS` as a user runs it, in a session of its own (a local
+    Ray instance's processes stay in it: that is how the test finds leftovers)."""
     cmd = [sys.executable, "-m", "experiments.run", *args]
-    return subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    return subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, text=True,
+                            stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
 
 
 def finish(proc: subprocess.Popen[str], timeout: float = 300) -> tuple[int, str]:
@@ -161,10 +189,13 @@ def test_without_ray_flag_ray_is_not_imported(grid: Grid) -> None:
 def test_local_ray_instance_gives_the_local_runners_results(grid: Grid) -> None:
     pytest.importorskip("ray")
     tmp = Path(tempfile.mkdtemp(prefix="rl", dir="/tmp"))  # short: Ray's socket paths
+    sessions: list[int] = []
     try:
         root = grid.dir / "local-ray"
-        rc, out = finish(driver([*grid.configs, "--root", str(root), "--jobs", "2", "--ray"],
-                                ray_env(tmp)))  # fmt: skip
+        proc = driver([*grid.configs, "--root", str(root), "--jobs", "2", "--ray"],
+                      ray_env(tmp, local=True))  # fmt: skip
+        sessions.append(proc.pid)
+        rc, out = finish(proc)
         assert rc == 0, out
         assert "8 runs to do on Ray (a local instance)" in out and "all runs done" in out
         assert out.count("] start ") == 8 and out.count("    done  ") == 8
@@ -176,11 +207,12 @@ def test_local_ray_instance_gives_the_local_runners_results(grid: Grid) -> None:
                  "done.json"])  # fmt: skip
             assert "ray: trained on 127.0.0.1" in (root / f"{r}.log").read_text()
         assert list(tmp.glob("dqfd-ray/runs/*/tmc/dqfd-s0/checkpoint.pt"))
-        rc, out = finish(driver([*grid.configs, "--root", str(root), "--ray"], ray_env(tmp)))
+        proc = driver([*grid.configs, "--root", str(root), "--ray"], ray_env(tmp, local=True))
+        sessions.append(proc.pid)
+        rc, out = finish(proc)
         assert rc == 0 and "0 runs to do" in out  # a finished grid is kept
     finally:
-        left = processes_of(str(tmp))
-        kill_all(left)
+        left = stop_leftovers(str(tmp), tuple(sessions))
         shutil.rmtree(tmp, ignore_errors=True)
     assert not left, f"Ray processes left running: {left}"
 
@@ -213,23 +245,27 @@ def node_ports() -> list[str]:
     return [x for name, port in zip(names, ports, strict=True) for x in (name, str(port))]
 
 
-def wait_for_nodes(dashboard: str, n: int, procs: list[subprocess.Popen[bytes]]) -> None:
+def wait_for_nodes(dashboard: str, n: int, procs: list[subprocess.Popen[bytes]],
+                   tmp: Path) -> None:
     from ray.util.state import list_nodes
 
     t_end = time.monotonic() + 90
-    while time.monotonic() < t_end:
-        assert all(p.poll() is None for p in procs), "ray start exited"
+    while time.monotonic() < t_end and all(p.poll() is None for p in procs):
         try:
             if len(list_nodes(address=dashboard, filters=[("state", "=", "ALIVE")])) >= n:
                 return
         except Exception:  # the dashboard is not up yet
             pass
         time.sleep(0.5)
-    pytest.fail(f"the cluster did not reach {n} nodes")
+    logs = "\n".join(f"{p.name}:\n{p.read_text()[-3000:]}" for p in sorted(tmp.glob("*.log")))
+    pytest.fail(f"the cluster did not reach {n} nodes:\n{logs}")
 
 
-def stop(procs: list[subprocess.Popen[bytes]], tmp: Path) -> list[int]:
-    """Stop `ray start --block` processes (they stop what they started); kill what is left."""
+def stop(procs: list[subprocess.Popen[bytes]], tmp: Path) -> str:
+    """Stop `ray start --block` processes (they stop what they started); kill what is left.
+
+    Returns the command lines of the processes that had to be killed.
+    """
     for p in procs:
         if p.poll() is None:
             p.send_signal(signal.SIGTERM)
@@ -238,20 +274,17 @@ def stop(procs: list[subprocess.Popen[bytes]], tmp: Path) -> list[int]:
             p.wait(timeout=30)
         except subprocess.TimeoutExpired:
             p.kill()
-    time.sleep(1)
-    left = processes_of(str(tmp), tuple(p.pid for p in procs))
-    kill_all(left)
-    return left
+    return stop_leftovers(str(tmp), tuple(p.pid for p in procs))
 
 
 @pytest.fixture(scope="module")
 def cluster() -> Iterator[Cluster]:
     pytest.importorskip("ray")
     tmp = Path(tempfile.mkdtemp(prefix="rc", dir="/tmp"))
-    env = ray_env(tmp)
+    env = ray_env(tmp, local=False)
     gcs, dash, client = free_ports(3)
     common = ["--block", "--num-cpus", "1", "--object-store-memory", STORE,
-              "--node-ip-address", "127.0.0.1", "--disable-usage-stats"]  # fmt: skip
+              "--disable-usage-stats"]  # fmt: skip
     procs: list[subprocess.Popen[bytes]] = []
 
     def start(args: list[str], log: str) -> None:
@@ -262,13 +295,14 @@ def cluster() -> Iterator[Cluster]:
 
     url = f"http://127.0.0.1:{dash}"
     try:
-        start(["--head", "--port", str(gcs), "--include-dashboard", "true", "--dashboard-host",
+        start(["--head", "--node-ip-address", "127.0.0.2", "--port", str(gcs),
+               "--include-dashboard", "true", "--dashboard-host",
                "127.0.0.1", "--dashboard-port", str(dash), "--ray-client-server-port",
                str(client), "--temp-dir", str(tmp / "ray")], "head.log")  # fmt: skip
-        wait_for_nodes(url, 1, procs)
-        start(["--address", f"127.0.0.1:{gcs}"], "worker.log")
-        wait_for_nodes(url, 2, procs)
-        yield Cluster(f"127.0.0.1:{gcs}", url, env, tmp)
+        wait_for_nodes(url, 1, procs, tmp)
+        start(["--address", f"127.0.0.2:{gcs}", "--node-ip-address", "127.0.0.3"], "worker.log")
+        wait_for_nodes(url, 2, procs, tmp)
+        yield Cluster(f"127.0.0.2:{gcs}", url, env, tmp)
     finally:
         left = stop(procs, tmp)
         shutil.rmtree(tmp, ignore_errors=True)
@@ -292,18 +326,23 @@ def running_task(c: Cluster, name: str, proc: subprocess.Popen[str]) -> int:
     pytest.fail(f"task {name} never ran: {finish(proc)[1]}")
 
 
-def attempts(c: Cluster, name: str) -> list[tuple[int, str]]:
+def attempts(c: Cluster, out: str, name: str) -> list[tuple[int, str]]:
+    """Attempt number and state of each attempt of task `name` in the job the driver printed."""
     from ray.util.state import list_tasks
 
-    tasks = list_tasks(address=c.dashboard, filters=[("name", "=", name)], detail=True)
+    job = out.split("ray: job ", 1)[1].split(",", 1)[0]
+    tasks = list_tasks(address=c.dashboard, filters=[("name", "=", name), ("job_id", "=", job)])
     return sorted((t.attempt_number, t.state) for t in tasks)
 
 
-def wait_for(path_glob: Path, proc: subprocess.Popen[str], timeout: float = 120) -> None:
+def wait_for(base: Path, pattern: str, proc: subprocess.Popen[str], text: str = "",
+             timeout: float = 120) -> None:  # fmt: skip
+    """Until a file matching `pattern` (a glob) exists below `base` (and holds `text`)."""
     t_end = time.monotonic() + timeout
-    while not list(path_glob.parent.glob(path_glob.name)):
+    while not any(text in p.read_text(errors="replace") if text else True
+                  for p in base.glob(pattern)):  # fmt: skip
         if time.monotonic() > t_end or proc.poll() is not None:
-            pytest.fail(f"{path_glob} never appeared: {finish(proc)[1]}")
+            pytest.fail(f"{base}/{pattern} never appeared: {finish(proc)[1]}")
         time.sleep(0.02)
 
 
@@ -313,15 +352,16 @@ def test_cluster_runs_the_grid_and_retries_a_killed_worker(grid: Grid, cluster: 
     proc = driver([*grid.configs, "--root", str(root), "--seeds", "1", "--ray", cluster.address],
                   cluster.env)  # fmt: skip
     pid = running_task(cluster, "tmc/dqfd-s0", proc)
-    wait_for(cluster.tmp / "dqfd-ray/runs/*/tmc/dqfd-s0/config.json", proc)  # mid-run
+    wait_for(cluster.tmp, "dqfd-ray/runs/*/tmc/dqfd-s0/config.json", proc)  # mid-run
     os.kill(pid, signal.SIGKILL)
     rc, out = finish(proc)
     assert rc == 0, out
-    assert "ray: 2 node(s), 2 CPUs" in out and "4 runs to do on Ray (127.0.0.1:" in out
-    assert "retry tmc dqfd seed 0 on 127.0.0.1" in out and "attempt 2" in out
-    nodes = {line.split("node ")[1][:8] for line in out.splitlines() if "    done  " in line}
-    assert len(nodes) == 2, out  # the runs spread over both nodes
-    assert attempts(cluster, "tmc/dqfd-s0") == [(0, "FAILED"), (1, "FINISHED")]
+    assert "2 node(s), 2 CPUs" in out and "4 runs to do on Ray (127.0.0.2:" in out
+    assert "retry tmc dqfd seed 0 on 127.0.0." in out and "attempt 2" in out
+    done = [line for line in out.splitlines() if line.startswith("    done  ")]
+    assert len(done) == 4
+    assert any(" on 127.0.0.2 " in d for d in done) and any(" on 127.0.0.3 " in d for d in done)
+    assert attempts(cluster, out, "tmc/dqfd-s0") == [(0, "FAILED"), (1, "FINISHED")]
     assert_same_runs(grid.local, root, all_runs(grid, seeds=(0,)))
 
 
@@ -331,12 +371,12 @@ def test_killed_run_resumes_from_its_checkpoint_in_storage(grid: Grid, cluster: 
     proc = driver([grid.configs[0], "--root", str(root), "--presets", "dqfd", "--seeds", "1",
                    "--ray", cluster.address, "--storage", str(storage)], cluster.env)  # fmt: skip
     pid = running_task(cluster, "tmc/dqfd-s0", proc)
-    wait_for(storage / "tmc/dqfd-s0/checkpoint.pt", proc)
+    wait_for(storage, "tmc/dqfd-s0/checkpoint.pt", proc)
     os.kill(pid, signal.SIGKILL)
     rc, out = finish(proc)
     assert rc == 0, out
     assert "attempt 2" in out and "resumed from its checkpoint in --storage" in out
-    assert attempts(cluster, "tmc/dqfd-s0") == [(0, "FAILED"), (1, "FINISHED")]
+    assert attempts(cluster, out, "tmc/dqfd-s0") == [(0, "FAILED"), (1, "FINISHED")]
     assert_same_runs(grid.local, root, ["tmc/dqfd-s0"])
     assert (storage / "tmc/dqfd-s0/checkpoint.pt").exists()  # the checkpoint stays in storage
     assert not (root / "tmc/dqfd-s0/checkpoint.pt").exists()
@@ -348,9 +388,9 @@ def test_a_run_that_fails_on_its_own_is_reported_once(grid: Grid, cluster: Clust
     proc = driver([cfg, "--root", str(grid.dir / "bad"), "--ray", cluster.address], cluster.env)
     rc, out = finish(proc)
     assert rc == 1 and "1 run(s) failed" in out
-    assert out.count("FAILED tbad no-such-preset seed 0: ValueError: unknown preset") == 1, out
+    assert out.count("FAILED tbad no-such-preset seed 0: ValueError: unknown preset 'no-such") == 1
     assert "retry" not in out
-    assert attempts(cluster, "tbad/no-such-preset-s0") == [(0, "FAILED")]  # not retried
+    assert attempts(cluster, out, "tbad/no-such-preset-s0") == [(0, "FAILED")]  # not retried
     assert "unknown preset" in (grid.dir / "bad/tbad/no-such-preset-s0.log").read_text()
     assert not (grid.dir / "bad/tbad/no-such-preset-s0").exists()
 
@@ -365,14 +405,15 @@ def test_ctrl_c_cancels_keeps_finished_runs_and_the_rerun_resumes(
     root, storage = grid.dir / "ctrl-c", grid.dir / "ctrl-c-storage"
     args = [cfg, "--root", str(root), "--ray", cluster.address, "--storage", str(storage)]
     proc = driver(args, cluster.env)
-    wait_for(root / "tlong/imitation-s0/done.json", proc)
+    wait_for(root, "tlong/imitation-s0/done.json", proc)
+    wait_for(storage, "tlong/dqfd-s0/metrics.csv", proc, text="interact")  # dqfd is training
     proc.send_signal(signal.SIGINT)
     rc, out = finish(proc, timeout=120)
     assert rc == 130, out
     assert "interrupted: cancelling 1 unfinished run(s)" in out
     assert not (root / "tlong/dqfd-s0").exists()
     # the running dqfd run wrote its checkpoint (checkpoint_every 0: only on stop or end)
-    assert (storage / "tlong/dqfd-s0/checkpoint.pt").exists()
+    assert (storage / "tlong/dqfd-s0/checkpoint.pt").exists(), out
     assert not (storage / "tlong/dqfd-s0/done.json").exists()
     from ray.util.state import list_tasks
 
