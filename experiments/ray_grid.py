@@ -7,9 +7,10 @@
 Imported by `experiments.run` only under `--ray`. What reaches the workers goes through Ray:
 the code as a `runtime_env` working_dir (this repository without run outputs or demo files),
 each testbed's demo file put once in the object store and cached on each node under its
-SHA-256, and each run's spec as the task's argument. A task runs in a fresh worker process
-(`max_calls=1`), under nice 10 with one torch thread, like the local runner's subprocess, in a
-scratch directory on its node (`<tmp>/dqfd-ray/runs/`, where its checkpoint and tb/ stay), or in
+SHA-256, and each run's spec as the task's argument. A task runs `experiments.job.run_job` in
+a fresh worker process (`max_calls=1`) with one torch thread, like the local runner's
+subprocess, at Ray's worker niceness (15 above the raylet), in a scratch directory on its node
+(`<tmp>/dqfd-ray/runs/`, where its checkpoint and tb/ stay), or in
 `--storage DIR/<testbed>/<preset>-s<seed>` when given. It returns the run's small outputs
 (OUTPUTS), which the driver writes into the local runner's tree, done.json last.
 
@@ -42,9 +43,10 @@ RAY_VERSION = "2.61.0"  # the version tested here; pyproject's `ray` extra pins 
 INSTALL_HINT = f'--ray needs Ray: pip install "dqfd[ray]" (ray[default]=={RAY_VERSION})'
 # what a finished run ships back to the driver; checkpoint.pt and tb/ stay where they were made
 OUTPUTS = ("config.json", "metrics.csv", "episodes.csv", "curve.png", "model.pt", "done.json")
-# not shipped to the workers as code (demo files go through the object store)
-# (beside .git/, .venv/ and what .gitignore lists, which Ray leaves out itself)
-CODE_EXCLUDES = ["experiments/results/", "*.h5", "*.pt", "*.mp4", "*.png"]
+# not shipped to the workers as code, beside what .gitignore lists (demo files go through the
+# object store)
+CODE_EXCLUDES = [".git/", ".venv/", "venv/", "**/__pycache__/", "experiments/results/", "*.h5",
+                 "*.pt", "*.mp4", "*.png"]  # fmt: skip
 THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "SDL_VIDEODRIVER", "SDL_AUDIODRIVER")
 CANCEL_WAIT_S = 120.0  # how long Ctrl-C waits for running tasks to write their checkpoints
 
@@ -128,8 +130,6 @@ def run_task(
 
     from experiments.job import holds_run_of, run_job
 
-    # Ray starts workers at niceness 15 above the raylet (its worker_niceness): the local
-    # runner's `nice -n 10`, in effect
     node = f"{ray.util.get_node_ip_address()} ({socket.gethostname()}, node "
     node += f"{ray.get_runtime_context().get_node_id()[:8]})"
     events.put.remote((where, node, os.getpid()))  # not waited for
@@ -182,13 +182,12 @@ class _Tally:
     def __init__(self, total: int):
         self.total, self.started, self.done, self.failed, self.running = total, 0, 0, 0, 0
         self._progress: Any = None
-        if sys.stderr.isatty():
-            from rich.console import Console
+        if sys.stdout.isatty():  # the bar stays below the lines printed meanwhile
             from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
             self._progress = Progress(
                 TextColumn("grid"), BarColumn(), TextColumn("{task.description}"),
-                TimeElapsedColumn(), console=Console(stderr=True), transient=True,
+                TimeElapsedColumn(), transient=True,
             )  # fmt: skip
             self._task = self._progress.add_task(self.text(), total=total)
             self._progress.start()
@@ -219,8 +218,8 @@ def _init(ray: Any, opts: RayOptions, demo_bytes: int) -> None:
     env_vars = {k: v for k, v in _env().items() if k in THREAD_ENV}
     runtime_env = {"working_dir": str(REPO), "excludes": CODE_EXCLUDES, "env_vars": env_vars}
     quiet = {"log_to_driver": False, "logging_level": logging.WARNING}  # the grid prints its own
-    # (and leaving out .git/ and .venv/ is what we want, not worth a warning)
-    logging.getLogger("ray._private.runtime_env.working_dir").setLevel(logging.ERROR)
+    # Ray's own default excludes (.git, .venv) warn on every start: CODE_EXCLUDES has them
+    os.environ.setdefault("RAY_OVERRIDE_RUNTIME_ENV_DEFAULT_EXCLUDES", "")
     if opts.address is None:
         # the demo files once, plus the outputs of the runs in flight (model.pt is 13 MB on Atari)
         store = max(100 << 20, 2 * demo_bytes + (32 << 20) * opts.parallel)

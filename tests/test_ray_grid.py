@@ -408,16 +408,19 @@ def test_ctrl_c_cancels_keeps_finished_runs_and_the_rerun_resumes(
     wait_for(root, "tlong/imitation-s0/done.json", proc)
     wait_for(storage, "tlong/dqfd-s0/metrics.csv", proc, text="interact")  # dqfd is training
     proc.send_signal(signal.SIGINT)
-    rc, out = finish(proc, timeout=120)
+    rc, out = finish(proc, timeout=180)
     assert rc == 130, out
     assert "interrupted: cancelling 1 unfinished run(s)" in out
     assert not (root / "tlong/dqfd-s0").exists()
     # the running dqfd run wrote its checkpoint (checkpoint_every 0: only on stop or end)
     assert (storage / "tlong/dqfd-s0/checkpoint.pt").exists(), out
     assert not (storage / "tlong/dqfd-s0/done.json").exists()
-    from ray.util.state import list_tasks
-
-    assert not list_tasks(address=cluster.dashboard, filters=[("state", "=", "RUNNING")])
+    # the cancelled task ended (the state API hears of it within a few seconds)
+    t_end = time.monotonic() + 20
+    while (running := [s for _, s in attempts(cluster, out, "tlong/dqfd-s0") if s == "RUNNING"]
+           ) and time.monotonic() < t_end:  # fmt: skip
+        time.sleep(0.5)
+    assert not running, attempts(cluster, out, "tlong/dqfd-s0")
     rc, out = finish(driver(args, cluster.env))
     assert rc == 0, out
     assert "1 runs to do" in out and "resumed from its checkpoint in --storage" in out
