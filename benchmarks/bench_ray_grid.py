@@ -1,13 +1,14 @@
 """Ray's cost per run: the same small grid through the local process pool and a local Ray instance.
 
-    .venv/bin/python benchmarks/bench_ray_grid.py [--seeds 2] [--jobs 2] [--pretrain 100]
+    .venv/bin/python benchmarks/bench_ray_grid.py [--seeds 2] [--jobs 2] [--rounds 2]
 
 The grid: MountainCar-v0 and CartPole-v1 (demos recorded once with the scripted
 demonstrators, 2 episodes each) x dqfd and pdd-dqn x `--seeds` seeds, a tiny budget so that
 the fixed cost of a run shows. Both ways run `python -m experiments.run` as a user does, with
 `--jobs` runs at once; the baseline, measured in the same run, is the local pool. Ray's wall time
-includes starting and stopping the local instance (timed alone as well). Also checked: both
-ways give the same done.json scores.
+includes starting and stopping the local instance (timed alone as well). The two ways
+alternate for `--rounds` rounds; the table has each way's fastest round (the machine is shared)
+and all rounds. Also checked: both ways give the same done.json scores.
 """
 
 from __future__ import annotations
@@ -73,6 +74,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--pretrain", type=int, default=100, help="pre-training updates per run")
     ap.add_argument("--steps", type=int, default=200, help="environment steps per run")
+    ap.add_argument("--rounds", type=int, default=2, help="rounds of both ways, alternating")
     args = ap.parse_args()
     print(f"machine: {describe()}")
     tmp = Path(tempfile.mkdtemp(prefix="bray", dir="/tmp"))  # short: Ray's socket paths
@@ -83,14 +85,17 @@ def main() -> None:
         n = len(TESTBEDS) * 2 * args.seeds
         # record the demos and measure the random policy once, outside the timings
         grid([*cfgs, "--root", str(tmp / "warm"), "--presets", "none"], env)
-        for root in ("local", "ray"):
-            for name, _, _ in TESTBEDS:
-                (tmp / root / name).mkdir(parents=True)
-                shutil.copy(tmp / "warm" / name / "random.json", tmp / root / name)
-        common = ["--jobs", str(args.jobs)]
-        t_local = grid([*cfgs, "--root", str(tmp / "local"), *common], env)
-        t_ray = grid([*cfgs, "--root", str(tmp / "ray"), *common, "--ray"], env)
-        t_start = ray_start_stop(args.jobs, env)
+        times: dict[str, list[float]] = {"local": [], "ray": []}
+        for _ in range(args.rounds):
+            for way, extra in (("local", []), ("ray", ["--ray"])):
+                shutil.rmtree(tmp / way, ignore_errors=True)
+                for name, _, _ in TESTBEDS:
+                    (tmp / way / name).mkdir(parents=True)
+                    shutil.copy(tmp / "warm" / name / "random.json", tmp / way / name)
+                times[way].append(grid([*cfgs, "--root", str(tmp / way), "--jobs",
+                                        str(args.jobs), *extra], env))  # fmt: skip
+        t_local, t_ray = min(times["local"]), min(times["ray"])
+        t_start = min(ray_start_stop(args.jobs, env) for _ in range(args.rounds))
         same = all(
             json.loads((tmp / "local" / d.relative_to(tmp / "ray") / "done.json").read_text())
             ["eval_scores"] == json.loads((d / "done.json").read_text())["eval_scores"]
@@ -100,13 +105,14 @@ def main() -> None:
         shutil.rmtree(tmp, ignore_errors=True)
     print(f"\n{n} runs ({args.pretrain} pre-training updates + {args.steps} steps each), "
           f"{args.jobs} at a time\n")
-    print("| way | wall s | s per run | vs local pool |")
-    print("|---|---:|---:|---:|")
+    rounds = {w: ", ".join(f"{t:.1f}" for t in ts) for w, ts in times.items()}
+    print("| way | wall s (fastest round) | s per run | vs local pool | every round |")
+    print("|---|---:|---:|---:|---|")
     print(f"| local pool (`--jobs {args.jobs}`), baseline | {t_local:.1f} | {t_local / n:.2f} | "
-          "1.00 |")
+          f"1.00 | {rounds['local']} |")
     print(f"| local Ray instance (`--ray`) | {t_ray:.1f} | {t_ray / n:.2f} | "
-          f"{t_ray / t_local:.2f} |")
-    print(f"| Ray start + one task + stop, alone | {t_start:.1f} | | |")
+          f"{t_ray / t_local:.2f} | {rounds['ray']} |")
+    print(f"| Ray start + one task + stop, alone | {t_start:.1f} | | | |")
     print(f"\nRay costs {(t_ray - t_local) / n:+.2f} s per run of grid wall time "
           f"({(t_ray - t_local - t_start) / n:+.2f} s without its start and stop); "
           f"same done.json scores: {'yes' if same else 'NO'}")

@@ -38,7 +38,7 @@ BENCHMARKS: dict[str, tuple[str, list[str], list[str]]] = {
     "checkpoint": ("bench_checkpoint.py", [], ["--transitions", "20000"]),
     "recorder": ("bench_recorder.py", [], ["--steps", "300"]),
     "import": ("bench_import.py", [], ["--rows", "401"]),
-    "ray_grid": ("bench_ray_grid.py", ["--seeds", "4"], ["--seeds", "1"]),
+    "ray_grid": ("bench_ray_grid.py", ["--seeds", "4"], ["--seeds", "1", "--rounds", "1"]),
 }
 
 
