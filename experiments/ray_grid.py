@@ -23,6 +23,7 @@ every finished run.
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
 import logging
@@ -80,6 +81,20 @@ class RayOptions:
     gpus_per_run: float = 1.0  # requested only when the runs' device is cuda
     retries: int = 3  # Ray's max_retries: attempts after a worker or node died
     storage: Path | None = None  # a directory every node can write: checkpoints, resumes
+
+
+def options(args: argparse.Namespace) -> RayOptions:
+    """experiments.run's `--ray` flags checked, and Ray imported (RayMissing if it is not there)."""
+    address = None if args.ray == "local" else args.ray
+    if address is not None and address != "auto" and ":" not in address:
+        raise ValueError(f"--ray {address}: expected HOST:PORT or auto (put --ray after the "
+                         "testbeds when it has no ADDRESS)")  # fmt: skip
+    if args.retries < 0 or args.cpus_per_run <= 0 or args.gpus_per_run < 0:
+        raise ValueError("--retries must be >= 0, --cpus-per-run > 0, --gpus-per-run >= 0")
+    import_ray(local=address is None)
+    storage = None if args.storage is None else Path(args.storage).resolve()
+    return RayOptions(address, args.jobs, args.cpus_per_run, args.gpus_per_run, args.retries,
+                      storage)  # fmt: skip
 
 
 def scratch_dir() -> Path:

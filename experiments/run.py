@@ -208,22 +208,6 @@ def execute(jobs: list[Job], parallel: int) -> int:
     return failures
 
 
-def _ray_options(args: argparse.Namespace) -> Any:
-    """`--ray` and its flags checked, and Ray importable (imported only here, under --ray)."""
-    from experiments import ray_grid
-
-    address = None if args.ray == "local" else args.ray
-    if address is not None and address != "auto" and ":" not in address:
-        raise ValueError(f"--ray {address}: expected HOST:PORT or auto (put --ray after the "
-                         "testbeds when it has no ADDRESS)")  # fmt: skip
-    if args.retries < 0 or args.cpus_per_run <= 0 or args.gpus_per_run < 0:
-        raise ValueError("--retries must be >= 0, --cpus-per-run > 0, --gpus-per-run >= 0")
-    ray_grid.import_ray(local=address is None)
-    storage = None if args.storage is None else Path(args.storage).resolve()
-    return ray_grid.RayOptions(address, args.jobs, args.cpus_per_run, args.gpus_per_run,
-                               args.retries, storage)  # fmt: skip
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("testbeds", nargs="+", help="names in experiments/configs/ or JSON paths")
@@ -247,8 +231,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.jobs < 1 or args.scale <= 0:
             raise ValueError("--jobs must be >= 1 and --scale > 0")
-        ray_opts = _ray_options(args) if args.ray is not None else None
-        if ray_opts is None and args.storage is not None:
+        ray_opts = None
+        if args.ray is not None:
+            from experiments import ray_grid  # Ray is imported only under --ray
+
+            ray_opts = ray_grid.options(args)
+        elif args.storage is not None:
             raise ValueError("--storage goes with --ray")
         tbs = [load_testbed(t).scaled(args.scale) for t in args.testbeds]
         if args.seeds is not None or args.presets is not None:
@@ -269,8 +257,6 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{len(jobs)} runs to do, {args.jobs} at a time, into {root}", flush=True)
             failures = execute(jobs, args.jobs)
         else:
-            from experiments import ray_grid
-
             print(f"{len(jobs)} runs to do on Ray ({ray_opts.address or 'a local instance'}), "
                   f"into {root}", flush=True)  # fmt: skip
             failures = ray_grid.execute(jobs, ray_opts)
