@@ -42,8 +42,11 @@ def holds_run_of(out: Path, spec: dict[str, Any]) -> bool:
     from dqfd.config import Config
 
     try:
-        saved = json.loads((out / "config.json").read_text())["config"]
-        return Config.from_dict(saved) == job_config(spec)
+        meta = json.loads((out / "config.json").read_text())
+        saved = Config.from_dict(meta["config"])
+        if "precision" in meta:  # config.json holds the precision `auto` was resolved to
+            saved = saved.replace(precision=meta["precision"]["requested"])
+        return saved == job_config(spec)
     except (OSError, ValueError, KeyError, TypeError):
         return False
 

@@ -146,3 +146,47 @@ def test_execute_runs_in_parallel_and_reports_failures(
     assert not (jobs[0].out / "stale").exists()  # an interrupted run starts from scratch
     assert (jobs[1].out / "done.json").exists() and (tmp_path / "t" / "c-s0.log").exists()
     assert [j.preset for j in run.plan([tb], tmp_path)] == ["c"]  # only the failed one is left
+
+
+def test_job_interrupted_by_sigint_resumes_only_a_run_of_its_own_config(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import os
+    import signal
+
+    import dqfd.train
+    from experiments.job import RunInterrupted, holds_run_of, run_job
+
+    _write_demos(tmp_path / "mc.h5")
+    spec = {"preset": "dqfd", "seed": 0, "game": "MountainCar-v0",
+            "demos": str(tmp_path / "mc.h5"), "eval_episodes": 1, "eval_max_steps": 30,
+            "overrides": {"pretrain_updates": 20, "steps": 40, "target_update": 10,
+                          "replay_capacity": 500, "checkpoint_every": 0,
+                          "log_every": 10}}  # fmt: skip
+    train, fired = dqfd.train.train, []
+
+    def ctrl_c_at_update_30(trainer: dqfd.train.Trainer) -> None:
+        if trainer.updates == 30 and not fired:  # a real SIGINT, into the trainer's handler
+            fired.append(True)
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(dqfd.train, "train", lambda *a, **k: train(*a, **k,
+                                                                   hook=ctrl_c_at_update_30))
+    out = tmp_path / "run"
+    with pytest.raises(RunInterrupted, match="interrupted at update 30"):
+        run_job(out, spec)
+    assert (out / "checkpoint.pt").exists() and not (out / "done.json").exists()
+    monkeypatch.undo()
+    assert holds_run_of(out, spec)
+    assert not holds_run_of(out, {**spec, "seed": 1})
+    assert not holds_run_of(out, {**spec, "overrides": {**spec["overrides"], "steps": 41}})
+    assert not holds_run_of(tmp_path / "nothing", spec)
+
+    done = run_job(out, spec, resume=True)  # continues at update 30
+    fresh = run_job(tmp_path / "fresh", spec)
+    for k in ("eval_scores", "updates", "steps", "episodes"):
+        assert done[k] == fresh[k]
+    a, b = (torch.load(d / "model.pt", weights_only=False)["online"]
+            for d in (out, tmp_path / "fresh"))  # fmt: skip
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert "resumed_with" not in json.loads((out / "config.json").read_text())
