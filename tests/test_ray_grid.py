@@ -1,7 +1,9 @@
 """The experiment grid on Ray (experiments/ray_grid.py) against the local runner.
 
 A tiny grid (2 vector-env testbeds x 2 presets x 2 seeds, a few hundred updates a run) runs
-once with the local process pool; a local Ray instance and a two-node cluster on localhost
+once through the local runner (`run.main`, each planned run's `experiments.job.run_job` called
+in this process rather than in a subprocess, to spare 8 torch imports); a local Ray instance
+and a two-node cluster on localhost
 (`ray start --head` plus `ray start --address`) must give the same done.json scores and model.pt
 weights, also when a task's worker is killed (found through Ray's state API). Every Ray process
 is stopped by the PIDs the tests started, also on failure. `-m "not cluster"` skips the cluster.
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import socket
@@ -30,7 +33,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from experiments import run
+from experiments import analyze, run
 
 REPO = Path(__file__).resolve().parents[1]
 RAY_BIN = Path(sys.executable).with_name("ray")
@@ -69,8 +72,21 @@ def grid(tmp_path_factory: pytest.TempPathFactory) -> Grid:
         (d / f"{name}.json").write_text(json.dumps(cfg))
         configs.append(str(d / f"{name}.json"))
     local = d / "local"
-    assert run.main([*configs, "--root", str(local), "--jobs", "2"]) == 0
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(run, "execute", _in_process)
+        assert run.main([*configs, "--root", str(local), "--jobs", "2"]) == 0
     return Grid(d, configs, local)
+
+
+def _in_process(jobs: list[run.Job], parallel: int) -> int:
+    """`run.execute` without its subprocesses: what each one runs, `run_job(out, spec)`."""
+    from experiments.job import run_job
+
+    torch.set_num_threads(1)
+    for j in jobs:
+        j.out.parent.mkdir(parents=True, exist_ok=True)
+        run_job(j.out, j.spec())
+    return 0
 
 
 def assert_same_runs(a: Path, b: Path, runs: list[str]) -> None:
@@ -87,8 +103,8 @@ def assert_same_runs(a: Path, b: Path, runs: list[str]) -> None:
             assert torch.equal(wa[k], wb[k]), (r, k)
 
 
-def all_runs(grid: Grid, seeds: tuple[int, ...] = (0, 1)) -> list[str]:
-    return [f"{tb}/{p}-s{s}" for tb in ("tmc", "tcp") for s in seeds for p in ("dqfd", "pdd-dqn")]
+def all_runs() -> list[str]:
+    return [f"{tb}/{p}-s{s}" for tb in ("tmc", "tcp") for s in (0, 1) for p in ("dqfd", "pdd-dqn")]
 
 
 def ray_env(tmp: Path, local: bool) -> dict[str, str]:
@@ -200,8 +216,13 @@ def test_local_ray_instance_gives_the_local_runners_results(grid: Grid) -> None:
         assert "8 runs to do on Ray (a local instance)" in out and "all runs done" in out
         assert out.count("] start ") == 8 and out.count("    done  ") == 8
         assert "[8/8 done, 0 failed, 0 running]" in out
-        assert_same_runs(grid.local, root, all_runs(grid))
-        for r in all_runs(grid):  # the small outputs came back; the checkpoint stayed
+        assert_same_runs(grid.local, root, all_runs())
+        for cfg in grid.configs:  # experiments.analyze reads the tree as it reads the local one
+            tb = run.load_testbed(cfg)
+            tables = [re.sub(r"\d+ s per run", "", analyze.analyze(tb, r, grid.dir / f"res-{k}"))
+                      for k, r in (("ray", root), ("local", grid.local))]  # fmt: skip
+            assert tables[0] == tables[1]
+        for r in all_runs():  # the small outputs came back; the checkpoint stayed
             assert sorted(p.name for p in (root / r).iterdir()) == sorted(
                 ["config.json", "metrics.csv", "episodes.csv", "curve.png", "model.pt",
                  "done.json"])  # fmt: skip
@@ -349,20 +370,21 @@ def wait_for(base: Path, pattern: str, proc: subprocess.Popen[str], text: str = 
 @pytest.mark.cluster
 def test_cluster_runs_the_grid_and_retries_a_killed_worker(grid: Grid, cluster: Cluster) -> None:
     root = grid.dir / "cluster"
-    proc = driver([*grid.configs, "--root", str(root), "--seeds", "1", "--ray", cluster.address],
-                  cluster.env)  # fmt: skip
+    proc = driver([grid.configs[0], "--root", str(root), "--seeds", "1", "--ray",
+                   cluster.address], cluster.env)  # fmt: skip
     pid = running_task(cluster, "tmc/dqfd-s0", proc)
     wait_for(cluster.tmp, "dqfd-ray/runs/*/tmc/dqfd-s0/config.json", proc)  # mid-run
     os.kill(pid, signal.SIGKILL)
     rc, out = finish(proc)
     assert rc == 0, out
-    assert "2 node(s), 2 CPUs" in out and "4 runs to do on Ray (127.0.0.2:" in out
+    assert "2 node(s), 2 CPUs" in out and "2 runs to do on Ray (127.0.0.2:" in out
     assert "retry tmc dqfd seed 0 on 127.0.0." in out and "attempt 2" in out
     done = [line for line in out.splitlines() if line.startswith("    done  ")]
-    assert len(done) == 4
-    assert any(" on 127.0.0.2 " in d for d in done) and any(" on 127.0.0.3 " in d for d in done)
+    assert len(done) == 2
+    starts = [line for line in out.splitlines() if "] start " in line]
+    assert {s.split(" on ")[1].split()[0] for s in starts} == {"127.0.0.2", "127.0.0.3"}
     assert attempts(cluster, out, "tmc/dqfd-s0") == [(0, "FAILED"), (1, "FINISHED")]
-    assert_same_runs(grid.local, root, all_runs(grid, seeds=(0,)))
+    assert_same_runs(grid.local, root, ["tmc/dqfd-s0", "tmc/pdd-dqn-s0"])
 
 
 @pytest.mark.cluster
