@@ -34,6 +34,8 @@ BENCHMARKS: dict[str, tuple[str, list[str], list[str]]] = {
     "env": ("bench_env.py", [], ["--steps", "300", "--rounds", "2"]),
     "replay": ("bench_replay.py", [], ["--capacity", "100000", "--iters", "300", "--warmup", "50"]),
     "learner": ("bench_learner.py", [], ["--iters", "5", "--warmup", "1"]),
+    "train": ("bench_train.py", [], ["--rounds", "1", "--updates", "20", "60", "--steps", "20",
+                                     "60", "--parts-iters", "10"]),
     "load": ("bench_load.py", [], ["--transitions", "20000", "--rounds", "1"]),
     "checkpoint": ("bench_checkpoint.py", [], ["--transitions", "20000"]),
     "recorder": ("bench_recorder.py", [], ["--steps", "300"]),

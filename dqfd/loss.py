@@ -12,11 +12,12 @@ H is the Huber loss (delta 1) or the square; Q' is the target network; g_i and g
 0 after a termination. Importance weights w_i multiply each sample's loss before the mean,
 and the TD terms apply to demo and agent samples alike.
 
-The L2 term is explicit, lambda_l2 * ||theta||^2 with gradient 2 * lambda_l2 * theta (not
-Adam's weight_decay, which would be the gradient of (w/2)||theta||^2). `dqfd_loss(...,
-params)` puts it in the autograd graph; the learner instead passes no params and calls
-`add_l2_gradient` after backward, which adds the same gradient in one fused op (autograd
-through 3.3M squared weights costs more than a forward pass of the Atari network).
+The L2 term is lambda_l2 * ||theta||^2, with gradient 2 * lambda_l2 * theta. `dqfd_loss(...,
+params)` puts it in the autograd graph; the learner instead passes no params and gives Adam
+`weight_decay = 2 * lambda_l2`: torch's Adam (not AdamW) adds weight_decay * theta to each
+gradient, the gradient of (weight_decay / 2) ||theta||^2, so 2 * lambda_l2 is exactly this
+term, applied inside Adam's one fused pass over the weights (autograd through 3.3M squared
+weights costs more than a forward pass of the Atari network).
 """
 
 from __future__ import annotations
@@ -83,16 +84,6 @@ def l2_penalty(params: Iterable[torch.Tensor]) -> torch.Tensor:
     return torch.stack([p.pow(2).sum() for p in params]).sum()
 
 
-@torch.no_grad()
-def add_l2_gradient(params: Iterable[torch.Tensor], coef: float) -> torch.Tensor:
-    """Add the gradient of coef * ||theta||^2 (2 * coef * theta) to each `.grad`; returns
-    ||theta||^2 (before the optimizer step)."""
-    params = [p for p in params if p.grad is not None]
-    torch._foreach_add_([p.grad for p in params], params, alpha=2.0 * coef)
-    norms = torch._foreach_norm(params)
-    return torch.stack(norms).pow(2).sum()
-
-
 def _td(delta: torch.Tensor, kind: str) -> torch.Tensor:
     if kind == "huber":
         return F.huber_loss(delta, torch.zeros_like(delta), reduction="none", delta=1.0)
@@ -103,7 +94,7 @@ def dqfd_loss(
     x: LossInputs, cfg: Config, params: Iterable[torch.Tensor] | None = None
 ) -> LossOutput:
     """The DQfD loss of the module docstring; with `params` (the online net's) the L2 term
-    is part of the returned loss, without it the caller adds it (`add_l2_gradient`)."""
+    is part of the returned loss, without it the caller adds it (Adam's weight decay)."""
     q_sa = x.q.gather(1, x.actions.unsqueeze(1)).squeeze(1)
     per_sample = torch.zeros_like(q_sa)
     td_errors = torch.zeros_like(q_sa)
