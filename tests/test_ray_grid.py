@@ -421,9 +421,10 @@ def test_a_run_that_fails_on_its_own_is_reported_once(grid: Grid, cluster: Clust
 def test_ctrl_c_cancels_keeps_finished_runs_and_the_rerun_resumes(
     grid: Grid, cluster: Cluster
 ) -> None:
-    # imitation (60 pre-training updates) ends long before dqfd (60 + 1,500 steps)
+    # imitation (60 pre-training updates) ends long before dqfd (60 + 6,000 steps, 15-30 s:
+    # with 1,500 a loaded machine let dqfd finish before the Ctrl-C reached the driver)
     cfg = grid.testbed("tlong", presets=["imitation", "dqfd"], seeds=[0],
-                       overrides={**BUDGET, "steps": 1500, "checkpoint_every": 0})  # fmt: skip
+                       overrides={**BUDGET, "steps": 6000, "checkpoint_every": 0})  # fmt: skip
     root, storage = grid.dir / "ctrl-c", grid.dir / "ctrl-c-storage"
     args = [cfg, "--root", str(root), "--ray", cluster.address, "--storage", str(storage)]
     proc = driver(args, cluster.env)
@@ -447,4 +448,4 @@ def test_ctrl_c_cancels_keeps_finished_runs_and_the_rerun_resumes(
     assert rc == 0, out
     assert "1 runs to do" in out and "resumed from its checkpoint in --storage" in out
     done = json.loads((root / "tlong/dqfd-s0/done.json").read_text())
-    assert done["steps"] == 1500 and done["updates"] == 1560
+    assert done["steps"] == 6000 and done["updates"] == 6060
