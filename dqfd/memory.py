@@ -1,8 +1,9 @@
 """Whether one update of a configuration fits in memory, checked before anything is allocated.
 
 The floor counted here is the minibatch's states alone: each sample gathers three stacks
-(s, s' and s_{t+n}) of uint8 frames and the network reads them as float32, so an update holds
-at least 3 x (1 + 4) bytes per stacked value. Activations, gradients and the replay buffer come
+(s, s' and s_{t+n}) of uint8 frames and the network reads them in its compute dtype (float32,
+or bfloat16 with `precision` bf16), so an update holds at least 3 x (1 + 4) bytes per stacked
+value (3 x (1 + 2) in bf16). Activations, gradients and the replay buffer come
 on top, so a configuration refused here could never have run.
 """
 
@@ -13,7 +14,7 @@ import os
 from dqfd.config import Config
 
 STATES_PER_SAMPLE = 3  # s, s' and s_{t+n}
-BYTES_PER_VALUE = 1 + 4  # the uint8 gather and its float32 copy
+BYTES_PER_VALUE = {"fp32": 1 + 4, "bf16": 1 + 2}  # the uint8 gather and its converted copy
 
 
 def available_bytes() -> int | None:
@@ -33,7 +34,8 @@ def available_bytes() -> int | None:
 
 def batch_bytes(cfg: Config, state_values: int) -> int:
     """The floor of one update's memory for states of `state_values` numbers each."""
-    return cfg.batch_size * STATES_PER_SAMPLE * state_values * BYTES_PER_VALUE
+    per_value = BYTES_PER_VALUE.get(cfg.precision, BYTES_PER_VALUE["fp32"])  # auto: the larger
+    return cfg.batch_size * STATES_PER_SAMPLE * state_values * per_value
 
 
 def check_batch_memory(cfg: Config, state_values: int) -> None:

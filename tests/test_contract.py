@@ -198,15 +198,19 @@ def test_inspect_output_closed_early_exits_quietly() -> None:
 
 
 # --- train ---------------------------------------------------------------------------------
-def test_train_refuses_a_batch_that_cannot_fit(tmp_path: Path, monkeypatch) -> None:
+# 100,000 samples x 3 stacks x 4x84x84 values x (1 uint8 + 4 float32 or 2 bfloat16) bytes
+@pytest.mark.parametrize(("precision", "gb"), [("fp32", "42.3"), ("bf16", "25.4")])
+def test_train_refuses_a_batch_that_cannot_fit(
+    precision: str, gb: str, tmp_path: Path, monkeypatch
+) -> None:
     monkeypatch.setattr("dqfd.memory.available_bytes", lambda: 8 * 10**9)
     out = tmp_path / "run"
     result = run("train", "--demos", str(V1), "--out", str(out), "--quiet",
-                 "--batch-size", "100000")  # fmt: skip
+                 "--batch-size", "100000", "--precision", precision)  # fmt: skip
     assert result.exit_code == 1
     assert error_line(result) == (
-        "Error: --batch-size 100000: one update needs at least 42.3 GB of memory for its states "
-        "alone, and 8.0 GB is available"
+        f"Error: --batch-size 100000: one update needs at least {gb} GB of memory for its "
+        "states alone, and 8.0 GB is available"
     )
     assert not out.exists()
 
