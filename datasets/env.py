@@ -7,11 +7,14 @@ same seed produce the same bytes for the same actions.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
 import json
 import re
-from collections.abc import Callable
+import signal
+import threading
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -221,7 +224,8 @@ class AtariEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        self._env.reset(seed=seed)
+        with _ctrl_c_after():  # a seeded reset reloads the ROM
+            self._env.reset(seed=seed)
         self._frame = 0
         noops = (
             int(self._env.np_random.integers(1, self.settings.noop_max + 1))
@@ -231,7 +235,8 @@ class AtariEnv(gym.Env):
         for _ in range(noops):
             self._act(self._action_set[0])
             if self.ale.game_over():
-                self._env.reset(seed=seed)
+                with _ctrl_c_after():
+                    self._env.reset(seed=seed)
                 self._frame = 0
         self.ale.getScreenGrayscale(self._buf[0])
         self._buf[1].fill(0)
@@ -311,3 +316,23 @@ def make_env(settings: EnvSettings, keep_rgb: bool = False) -> AtariEnv | GymEnv
     if settings.kind == "gym":
         return GymEnv(settings, keep_rgb=keep_rgb)
     raise ValueError(f"unknown environment kind {settings.kind!r}")
+
+
+@contextlib.contextmanager
+def _ctrl_c_after() -> Iterator[None]:
+    """Hold Ctrl-C (SIGINT) back until the block ends, then deliver it.
+
+    A SIGINT that arrives while ale_py reloads a ROM (every seeded reset, ~100 ms) has been seen
+    to leave the process spinning inside `loadROM` under load, so Ctrl-C never took effect; held
+    back, it raises KeyboardInterrupt right after the reload instead.
+    """
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not (
+        threading.main_thread()
+    ):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)

@@ -82,3 +82,28 @@ def test_noop_starts_depend_on_seed() -> None:
     env = make_env(settings_for("breakout"))
     frames = {env.reset(seed=s)[1]["frame"] for s in range(10)}
     assert len(frames) > 3 and all(1 <= f <= 30 for f in frames)
+
+
+def test_ctrl_c_during_a_seeded_reset_waits_for_the_rom_reload(monkeypatch) -> None:
+    """SIGINT while ale_py reloads the ROM is held back and raised right after the reset."""
+    import os
+    import signal
+
+    env = make_env(settings_for("breakout"))
+    inner = env._env.reset
+    seen = []
+
+    def reset_with_sigint(**kw):
+        os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C arrives mid-reload ...
+        out = inner(**kw)  # ... and the reload still runs to its end
+        seen.append("reloaded")
+        return out
+
+    monkeypatch.setattr(env._env, "reset", reset_with_sigint)
+    with pytest.raises(KeyboardInterrupt):
+        env.reset(seed=3)
+    assert seen == ["reloaded"]
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, set()) == set()  # nothing left blocked
+    monkeypatch.undo()
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (84, 84)
