@@ -326,6 +326,20 @@ def _analyze(tb: Testbed, root: Path, results: Path) -> str:
     return text
 
 
+def write_index(results: Path) -> None:
+    """results/README.md: every testbed table in `results`, in the order of configs/, so a
+    testbed analyzed alone keeps the others' sections."""
+    from experiments.run import CONFIGS
+
+    names = [p.stem for p in sorted(CONFIGS.glob("*.json")) if (results / f"{p.stem}.md").exists()]
+    (results / "README.md").write_text(
+        "# Results of the small-scale comparisons\n\n"
+        "Each section is written by `python -m experiments.analyze TESTBED` from the runs of "
+        "`python -m experiments.run TESTBED`; see ../README.md for the setup and the findings.\n\n"
+        + "\n".join((results / f"{n}.md").read_text() for n in names)
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("testbeds", nargs="+")
@@ -333,18 +347,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--results", default=str(RESULTS))
     args = ap.parse_args(argv)
     try:
-        parts = []
         for name in args.testbeds:
-            parts.append(analyze(load_testbed(name), Path(args.root), Path(args.results)))
-            print(parts[-1])
-        index = Path(args.results) / "README.md"
-        command = "python -m experiments.analyze " + " ".join(args.testbeds)
-        index.write_text(
-            "# Results of the small-scale comparisons\n\n"
-            f"Written by `{command}` from the runs of `python -m experiments.run "
-            f"{' '.join(args.testbeds)}`; see ../README.md for the setup and the findings.\n\n"
-            + "\n".join(parts)
-        )
+            print(analyze(load_testbed(name), Path(args.root), Path(args.results)))
+        write_index(Path(args.results))
     except (ValueError, OSError) as e:
         print(f"Error: {e}", file=sys.stderr)
         return 1

@@ -190,3 +190,19 @@ def test_job_interrupted_by_sigint_resumes_only_a_run_of_its_own_config(
             for d in (out, tmp_path / "fresh"))  # fmt: skip
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert "resumed_with" not in json.loads((out / "config.json").read_text())
+
+
+def test_results_index_keeps_every_testbed_in_config_order(tmp_path: Path) -> None:
+    from experiments.analyze import write_index
+
+    (tmp_path / "mountaincar.md").write_text("### MountainCar\n")
+    (tmp_path / "cartpole.md").write_text("### CartPole\n")
+    (tmp_path / "notes.md").write_text("### not a testbed\n")
+    write_index(tmp_path)
+    text = (tmp_path / "README.md").read_text()
+    assert text.index("### CartPole") < text.index("### MountainCar")  # configs/ order
+    assert "not a testbed" not in text
+    (tmp_path / "cartpole.md").write_text("### CartPole, again\n")  # one testbed re-analyzed
+    write_index(tmp_path)
+    text = (tmp_path / "README.md").read_text()
+    assert "### CartPole, again" in text and "### MountainCar" in text
