@@ -331,8 +331,15 @@ def _ctrl_c_after() -> Iterator[None]:
     ):
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    # Masking keeps the signal off this thread; another thread may still take it (torch, SDL
+    # and Ray start threads), so the Python-level handler is deferred too.
+    held: list[int] = []
+    handler = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a blocked SIGINT arrives here ...
+        signal.signal(signal.SIGINT, handler)
+        if held:  # ... or was already held: hand it to the real handler now
+            signal.raise_signal(signal.SIGINT)

@@ -88,6 +88,12 @@ def test_ctrl_c_during_a_seeded_reset_waits_for_the_rom_reload(monkeypatch) -> N
     """SIGINT while ale_py reloads the ROM is held back and raised right after the reset."""
     import os
     import signal
+    import threading
+
+    # Another live thread can take a process-directed signal (torch, SDL and Ray start threads).
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)
+    other.start()
 
     env = make_env(settings_for("breakout"))
     inner = env._env.reset
@@ -104,6 +110,8 @@ def test_ctrl_c_during_a_seeded_reset_waits_for_the_rom_reload(monkeypatch) -> N
         env.reset(seed=3)
     assert seen == ["reloaded"]
     assert signal.pthread_sigmask(signal.SIG_BLOCK, set()) == set()  # nothing left blocked
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    stop.set()
     monkeypatch.undo()
     obs, _ = env.reset(seed=3)
     assert obs.shape == (84, 84)
