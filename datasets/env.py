@@ -326,15 +326,19 @@ def _ctrl_c_after() -> Iterator[None]:
     to leave the process spinning inside `loadROM` under load, so Ctrl-C never took effect; held
     back, it raises KeyboardInterrupt right after the reload instead.
     """
-    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not (
-        threading.main_thread()
+    handler = signal.getsignal(signal.SIGINT)
+    if (
+        handler is None  # set outside Python: cannot be put back
+        or handler is signal.SIG_IGN  # Ctrl-C is ignored anyway
+        or not hasattr(signal, "pthread_sigmask")
+        or threading.current_thread() is not threading.main_thread()
     ):
         yield
         return
     # Masking keeps the signal off this thread; another thread may still take it (torch, SDL
     # and Ray start threads), so the Python-level handler is deferred too.
     held: list[int] = []
-    handler = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
