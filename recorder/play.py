@@ -12,6 +12,7 @@ writer thread, so the window keeps drawing while they are written.
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -127,7 +128,15 @@ class KeyboardRecorder:
         self.realtime = realtime
         self.show_start = start_screen
         self.event_hook = event_hook
-        self.echo = echo
+        # The writer thread logs "saved episode ..." while the game loop logs too: one line at a
+        # time, or `print` (text, then newline) can glue two lines together.
+        echo_lock = threading.Lock()
+
+        def echo_line(text: str) -> None:
+            with echo_lock:
+                echo(text)
+
+        self.echo = echo_line
         self.stats = FrameStats()
         self.result = RecordResult()
         self.phase = "start"

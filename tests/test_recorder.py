@@ -520,3 +520,26 @@ def test_sigkill_mid_episode_keeps_every_earlier_episode(tmp_path):
         assert [e.length for e in demos.episodes] == [30, 20]
     assert validate(out, frames=True).ok
     assert all(r.ok for r in replay_check(out))
+
+
+def test_log_lines_from_the_writer_thread_and_the_game_loop_stay_whole(tmp_path):
+    """`echo` is called from two threads; an echo that writes text, then the newline, as
+    `print` does, must still give whole lines."""
+    out: list[str] = []
+
+    def slow_print(text: str) -> None:
+        out.append(text)
+        time.sleep(0.001)  # let the other thread in between text and newline
+        out.append("\n")
+
+    rec = KeyboardRecorder(settings_for("breakout"), tmp_path / "d.h5", echo=slow_print)
+    threads = [
+        threading.Thread(target=lambda n=n: [rec.echo(f"{n}{i}") for i in range(20)])
+        for n in "ab"
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    lines = "".join(out).splitlines()
+    assert sorted(lines) == sorted(f"{n}{i}" for n in "ab" for i in range(20))
