@@ -58,6 +58,9 @@ class Config:
     # --- acting ----------------------------------------------------------------------------
     explore_eps: float = 0.01  # epsilon-greedy while interacting
     eval_eps: float = 0.001  # epsilon-greedy in dqfd eval
+    eval_every: int = 0  # updates (then steps) between greedy evaluations in a run; 0: none
+    eval_games: int = 3  # games per scheduled evaluation
+    eval_max_steps: int = 0  # step limit of each evaluation game; 0: the settings' limit
     # --- network ---------------------------------------------------------------------------
     dueling: bool = True  # dueling heads (value + advantage)
     mlp_hidden: int = 128  # width of the vector-observation MLP
@@ -88,10 +91,12 @@ class Config:
             "target_update",
             "log_every",
             "replay_threads",
+            "eval_games",
         ):
             if getattr(self, name) < 1:
                 problems.append(f"{name} must be >= 1")
-        for name in ("pretrain_updates", "steps", "learning_starts", "checkpoint_every"):
+        for name in ("pretrain_updates", "steps", "learning_starts", "checkpoint_every",
+                     "eval_every", "eval_max_steps"):  # fmt: skip
             if getattr(self, name) < 0:
                 problems.append(f"{name} must be >= 0")
         if self.replay_capacity < 1:

@@ -163,6 +163,38 @@ def eval_seed(seed: int, k: int) -> int:
     return int(np.random.SeedSequence([seed, 3, k]).generate_state(1)[0])
 
 
+def play(
+    net: torch.nn.Module,
+    frame_stack: int,
+    settings: EnvSettings,
+    episodes: int,
+    eps: float = 0.001,
+    seed: int = 0,
+    max_steps: int | None = None,
+    device: str | torch.device = "cpu",
+    video: str | os.PathLike | None = None,
+    on_episode: Any = None,
+) -> EvalResult:
+    """Play `episodes` games of `net` (epsilon-greedy, no-op starts from the settings); game k
+    starts from `eval_seed(seed, k)` with exploration draws seeded by `seed + k`, so the same
+    network plays the same games whoever calls; `video` records the first game."""
+    scores, lengths = [], []
+    for k in range(episodes):
+        keep_rgb = video is not None and k == 0
+        env = make_env(settings, keep_rgb=keep_rgb)
+        n_actions = int(env.action_space.n)
+        policy = NetworkPolicy(net, n_actions, frame_stack, eps, seed + k, device)
+        ep = rollout(settings, policy, eval_seed(seed, k), "policy:eval", keep_rgb, max_steps, env)
+        env.close()
+        scores.append(ep.score)
+        lengths.append(ep.length)
+        if keep_rgb and ep.rgb is not None:
+            write_frames(video, ep.rgb, fps=60 / max(settings.frame_skip, 1))
+        if on_episode is not None:
+            on_episode(k, ep.score, ep.length)
+    return EvalResult(scores, lengths)
+
+
 def evaluate(
     checkpoint: str | os.PathLike,
     episodes: int = 10,
@@ -173,23 +205,11 @@ def evaluate(
     max_steps: int | None = None,
     on_episode: Any = None,
 ) -> EvalResult:
-    """Play `episodes` episodes (no-op starts from the settings); `video` records the first."""
+    """Play `episodes` episodes of a trained run (see `play`); `video` records the first."""
     if episodes < 1:
         raise ValueError("episodes must be >= 1")
     if video is not None:
         check_video_path(video)  # before any episode is played
     net, cfg, settings = load_network(checkpoint, device)
-    scores, lengths = [], []
-    for k in range(episodes):
-        keep_rgb = video is not None and k == 0
-        env = make_env(settings, keep_rgb=keep_rgb)
-        n_actions = int(env.action_space.n)
-        policy = NetworkPolicy(net, n_actions, cfg.frame_stack, eps, seed + k, device)
-        ep = rollout(settings, policy, eval_seed(seed, k), "policy:eval", keep_rgb, max_steps, env)
-        scores.append(ep.score)
-        lengths.append(ep.length)
-        if keep_rgb and ep.rgb is not None:
-            write_frames(video, ep.rgb, fps=60 / max(settings.frame_skip, 1))
-        if on_episode is not None:
-            on_episode(k, ep.score, ep.length)
-    return EvalResult(scores, lengths)
+    return play(net, cfg.frame_stack, settings, episodes, eps, seed, max_steps, device, video,
+                on_episode)  # fmt: skip

@@ -6,6 +6,7 @@ Layout of RUN_DIR:
                      J_L2 (= ||theta||^2) unweighted and their weighted total, mean |TD|,
                      demo share of minibatches, demo share of the buffer, their ratio, rates
     episodes.csv     one row per finished training episode (return in game points)
+    evals.csv        one row per game of each scheduled greedy evaluation (`eval_every`)
     tb/              TensorBoard events of the same numbers
     curve.png        training episode returns and the demo up-sample ratio (paper Figure 1)
     checkpoint.pt    everything needed to resume; model.pt: the online network for eval
@@ -26,6 +27,8 @@ METRIC_COLUMNS = (
     "updates_per_s", "steps_per_s", "recent_return",
 )  # fmt: skip
 EPISODE_COLUMNS = ("episode", "step", "update", "return", "length")
+# position: pre-training updates, then pretrain_updates + interaction steps (the schedule's x)
+EVAL_COLUMNS = ("position", "update", "step", "game", "return", "length")
 
 
 class RunDir:
@@ -36,6 +39,7 @@ class RunDir:
         self.config_path = self.path / "config.json"
         self.metrics_path = self.path / "metrics.csv"
         self.episodes_path = self.path / "episodes.csv"
+        self.evals_path = self.path / "evals.csv"
         self.checkpoint_path = self.path / "checkpoint.pt"
         self.model_path = self.path / "model.pt"
         self.curve_path = self.path / "curve.png"
@@ -66,14 +70,23 @@ class RunDir:
             raise ValueError(f"{self.config_path}: not valid JSON: {e}") from e
 
     # --- metrics ---------------------------------------------------------------------------
-    def open_logs(self, purge_update: int | None = None, purge_step: int | None = None) -> None:
-        """Start writing; on resume, drop rows written after the checkpoint being resumed."""
+    def open_logs(
+        self,
+        purge_update: int | None = None,
+        purge_step: int | None = None,
+        purge_eval: int | None = None,
+    ) -> None:
+        """Start writing; on resume, drop rows written after the checkpoint being resumed
+        (evaluations after position `purge_eval`, the last one the checkpoint knows)."""
         if purge_update is not None:
             _truncate_csv(self.metrics_path, lambda r: int(r["update"]) <= purge_update)
         if purge_step is not None:
             _truncate_csv(self.episodes_path, lambda r: int(r["step"]) <= purge_step)
+        if purge_eval is not None:
+            _truncate_csv(self.evals_path, lambda r: int(r["position"]) <= purge_eval)
         for path, columns in ((self.metrics_path, METRIC_COLUMNS),
-                              (self.episodes_path, EPISODE_COLUMNS)):  # fmt: skip
+                              (self.episodes_path, EPISODE_COLUMNS),
+                              (self.evals_path, EVAL_COLUMNS)):  # fmt: skip
             if not path.exists():  # the header, so every file exists from the start
                 with path.open("w", newline="") as f:
                     csv.writer(f).writerow(columns)
@@ -94,6 +107,14 @@ class RunDir:
         if self._tb is not None:
             self._tb.add_scalar("episode/return", row["return"], int(row["step"]))
             self._tb.add_scalar("episode/length", row["length"], int(row["step"]))
+
+    def log_eval(self, rows: list[dict[str, Any]]) -> None:
+        """The games of one scheduled evaluation (EVAL_COLUMNS each)."""
+        for row in rows:
+            _append_csv(self.evals_path, EVAL_COLUMNS, row)
+        if self._tb is not None and rows:
+            mean = sum(float(r["return"]) for r in rows) / len(rows)
+            self._tb.add_scalar("eval/mean_return", mean, int(rows[0]["position"]))
 
     def flush(self) -> None:
         if self._tb is not None:

@@ -4,10 +4,14 @@ environment step, with checkpoints that resume bit for bit on CPU.
 Beta of the importance weights rises linearly from `beta0` to 1 over all updates of the run
 (pre-training plus interaction); a resume that extends `steps` continues it linearly from its
 current value to 1 at the new end. Rewards enter the buffer log-scaled; episode returns are
-logged in game points. A Ctrl-C (SIGINT) finishes the current update, writes a checkpoint
-and returns; `resume(run_dir)` continues it. The environment of a checkpoint taken
-mid-episode is rebuilt by resetting with the episode's seed and replaying its actions (the
-environment factory is deterministic for a seed and an action sequence).
+logged in game points. With `eval_every`, the greedy network (epsilon `eval_eps`) plays
+`eval_games` games every `eval_every` units of the run's position (pre-training updates,
+then pretrain_updates + interaction steps), at position 0, at the end of pre-training and at
+the end of the run, in its own environments and random streams (training is bit for bit the
+same with or without them); the games go to evals.csv. A Ctrl-C (SIGINT) finishes the current
+update, writes a checkpoint and returns; `resume(run_dir)` continues it. The environment of a
+checkpoint taken mid-episode is rebuilt by resetting with the episode's seed and replaying its
+actions (the environment factory is deterministic for a seed and an action sequence).
 """
 
 from __future__ import annotations
@@ -140,6 +144,7 @@ class Trainer:
         self.last_losses = ""
         self.stop_requested = False
         self.beta_start = (0, cfg.beta0)  # moved by a resume that extends the schedule
+        self.last_eval: int | None = None  # position of the last scheduled evaluation
         self.hook: Callable[[Trainer], None] | None = None
         self._t_window = time.monotonic()
 
@@ -156,6 +161,12 @@ class Trainer:
     @property
     def phase(self) -> str:
         return "pretrain" if self.steps == 0 else "interact"
+
+    @property
+    def position(self) -> int:
+        """The evaluation schedule's x: updates while pre-training, then pretrain_updates plus
+        interaction steps (equal to the update count for DQfD, one update per step)."""
+        return self.updates if self.steps == 0 else self.cfg.pretrain_updates + self.steps
 
     def beta(self) -> float:
         return beta_at(self.updates, self.cfg.total_updates, self.beta_start)
@@ -243,6 +254,34 @@ class Trainer:
             info = f"episodes={self.episodes}{ret}  {losses}"
             self.progress.update("interact", self.steps, self.cfg.steps, "steps", info)
 
+    # --- scheduled evaluation --------------------------------------------------------------
+    def eval_due(self) -> bool:
+        """Whether the schedule asks for an evaluation now (not yet made at this position)."""
+        every, p = self.cfg.eval_every, self.position
+        if not every or p == self.last_eval:
+            return False
+        end_of_pretrain = self.steps == 0 and self.updates == self.cfg.pretrain_updates
+        return p % every == 0 or end_of_pretrain
+
+    def evaluate_now(self) -> None:
+        """Play `eval_games` greedy games of the current network and log them."""
+        from dqfd.evaluate import play
+
+        cfg = self.cfg
+        res = play(self.agent.work, cfg.frame_stack, self.settings, cfg.eval_games, cfg.eval_eps,
+                   cfg.seed, cfg.eval_max_steps or None, self.agent.device)  # fmt: skip
+        p = self.position
+        self.run.log_eval([
+            {"position": p, "update": self.updates, "step": self.steps, "game": k,
+             "return": float(r), "length": int(n)}
+            for k, (r, n) in enumerate(zip(res.scores, res.lengths, strict=True))
+        ])  # fmt: skip
+        self.last_eval = p
+        self.progress.print(
+            f"eval at update {self.updates}, step {self.steps}: mean {res.mean:.1f} "
+            f"(worst {min(res.scores):g}, best {res.best:g}) over {cfg.eval_games} game(s)"
+        )
+
     # --- interaction -----------------------------------------------------------------------
     def start_episode(self) -> None:
         self.ep_seed = episode_seed(self.cfg.seed, self.episodes)
@@ -288,6 +327,8 @@ class Trainer:
     def loop(self) -> bool:
         """Run to the end of the schedule or a stop request; True if it was interrupted."""
         cfg = self.cfg
+        if self.eval_due():  # position 0 (or a resumed run's due evaluation)
+            self.evaluate_now()
         while self.steps == 0 and self.updates < cfg.pretrain_updates:
             if self.stop_requested:
                 return True
@@ -301,6 +342,8 @@ class Trainer:
         return self.stop_requested
 
     def after_iteration(self) -> None:
+        if self.eval_due():
+            self.evaluate_now()
         if self.hook is not None:
             self.hook(self)
         if (self.updates + self.steps) % 25 == 0:
@@ -318,6 +361,7 @@ class Trainer:
             "ep_return": self.ep_return,
             "window": {k: v if isinstance(v, int) else float(v) for k, v in self.window.items()},
             "beta_start": list(self.beta_start),
+            "last_eval": self.last_eval,
         }
 
     def save_checkpoint(self) -> None:
@@ -369,6 +413,7 @@ class Trainer:
         self.window = dict(t["window"])
         u0, b0 = t.get("beta_start", (0, self.cfg.beta0))
         self.beta_start = (int(u0), float(b0))
+        self.last_eval = t.get("last_eval")
         torch.set_rng_state(data["torch_rng"])
         self.replay_running_episode()
 
@@ -408,6 +453,8 @@ def _run(trainer: Trainer, title: str) -> TrainResult:
     trainer.progress.start()
     try:
         interrupted = trainer.loop()
+        if not interrupted and trainer.cfg.eval_every and trainer.last_eval != trainer.position:
+            trainer.evaluate_now()  # the end of the run
         trainer.show()
     finally:
         trainer.progress.stop()
@@ -527,7 +574,8 @@ def resume(
         )
         run.write_config(meta)
     trainer.hook = hook
-    run.open_logs(purge_update=trainer.updates, purge_step=trainer.steps)
+    run.open_logs(purge_update=trainer.updates, purge_step=trainer.steps,
+                  purge_eval=-1 if trainer.last_eval is None else trainer.last_eval)
     display.print(
         f"resuming {run.path} at update {trainer.updates}, step {trainer.steps} "
         f"({meta.get('preset', 'custom')})"

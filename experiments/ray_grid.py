@@ -43,7 +43,8 @@ from experiments.run import REPO, Job, _env
 RAY_VERSION = "2.61.0"  # the version tested here; pyproject's `ray` extra pins it
 INSTALL_HINT = f'--ray needs Ray: pip install "dqfd[ray]" (ray[default]=={RAY_VERSION})'
 # what a finished run ships back to the driver; checkpoint.pt and tb/ stay where they were made
-OUTPUTS = ("config.json", "metrics.csv", "episodes.csv", "curve.png", "model.pt", "done.json")
+OUTPUTS = ("config.json", "metrics.csv", "episodes.csv", "evals.csv", "curve.png", "model.pt",
+           "done.json")
 # not shipped to the workers as code, beside what .gitignore lists (demo files go through the
 # object store)
 CODE_EXCLUDES = [".git/", ".venv/", "venv/", "**/__pycache__/", "experiments/results/", "*.h5",

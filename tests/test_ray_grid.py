@@ -219,13 +219,14 @@ def test_local_ray_instance_gives_the_local_runners_results(grid: Grid) -> None:
         assert_same_runs(grid.local, root, all_runs())
         for cfg in grid.configs:  # experiments.analyze reads the tree as it reads the local one
             tb = run.load_testbed(cfg)
-            tables = [re.sub(r"\d+ s per run", "", analyze.analyze(tb, r, grid.dir / f"res-{k}"))
-                      for k, r in (("ray", root), ("local", grid.local))]  # fmt: skip
+            # the tables without the line of timings (minutes of training differ run to run)
+            tables = [re.sub(r"^Machine: .*$", "", analyze.analyze(tb, r, grid.dir / f"res-{k}"),
+                             flags=re.M) for k, r in (("ray", root), ("local", grid.local))]
             assert tables[0] == tables[1]
         for r in all_runs():  # the small outputs came back; the checkpoint stayed
             assert sorted(p.name for p in (root / r).iterdir()) == sorted(
-                ["config.json", "metrics.csv", "episodes.csv", "curve.png", "model.pt",
-                 "done.json"])  # fmt: skip
+                ["config.json", "metrics.csv", "episodes.csv", "evals.csv", "curve.png",
+                 "model.pt", "done.json"])  # fmt: skip
             assert "ray: trained on 127.0.0.1" in (root / f"{r}.log").read_text()
         assert list(tmp.glob("dqfd-ray/runs/*/tmc/dqfd-s0/checkpoint.pt"))
         proc = driver([*grid.configs, "--root", str(root), "--ray"], ray_env(tmp, local=True))

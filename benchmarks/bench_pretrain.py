@@ -1,0 +1,253 @@
+"""Pre-training efficiency: updates until the greedy policy agrees with the demonstrator.
+
+    python benchmarks/bench_pretrain.py --synthetic              # the data-defect check
+    python benchmarks/bench_pretrain.py --demos experiments/demos/pong.h5 --updates 3000
+
+10% of the demo transitions (blocks of 100 consecutive steps, drawn with a fixed seed) are
+held out; the rest are cut into pieces at the held-out blocks (each piece ends as a time-limit
+truncation, so no TD target crosses a gap) and pre-trained on by the trainer itself
+(`dqfd.train.Trainer.learn`: the same buffer, sampler, learner and loss as `dqfd train`).
+Every `--eval-every` updates the greedy action argmax_a Q(s, a) is compared with the
+demonstrator's on the held-out states, stacked as the trainer stacks them; the table gives the
+first update at which agreement reaches 50, 80 and 90%, the final agreement, and the share of
+the commonest held-out action (what copying the majority scores).
+
+`--synthetic` replaces every action of the demo file by a uniform draw and paints it into the
+frame the action is taken on (a white 12x12 square in one of four places): the action is then
+a pure function of the state's last frame and unrelated to the three before it, so a pipeline
+that aligns stacks and actions must learn it to ~100% in a few hundred updates, and one whose
+stack is off by a frame stays near 25%.
+
+Variants are preset names with `key=value` overrides, e.g. `dqfd`, `imitation`,
+`dqfd:lr=0.001`, `dqfd:lambda_dq=0,lambda_nstep=0`. Every variant starts from the same base
+overrides (`--base`, by default the Atari testbeds' lr 2.5e-4 and target_update 1000).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.machine import describe  # noqa: E402
+
+LEVELS = (0.5, 0.8, 0.9)
+SYNTHETIC_ACTIONS = (0, 2, 3, 4)  # NOOP, UP, RIGHT, LEFT
+_SQUARE = 12
+_CORNERS = ((4, 4), (4, 68), (68, 4), (68, 68))  # one place per synthetic action
+
+
+def split_demos(
+    episodes: list[Any], holdout: float = 0.1, block: int = 100, seed: int = 0
+) -> tuple[list[Any], np.ndarray, np.ndarray]:
+    """(training pieces, held-out (episode, step) pairs as an (N, 2) array, their actions)."""
+    rng = np.random.default_rng(seed)
+    pieces, held = [], []
+    for e, ep in enumerate(episodes):
+        n = ep.length
+        blocks = np.arange(0, n, block)
+        k = max(1, int(round(holdout * len(blocks)))) if len(blocks) > 1 else 0
+        out = np.zeros(len(blocks), bool)
+        out[rng.choice(len(blocks), k, replace=False)] = True
+        keep = np.ones(n, bool)
+        for b in blocks[out]:
+            keep[b : b + block] = False
+            held += [(e, t) for t in range(b, min(b + block, n))]
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.astype(np.int8), [0]])))
+        for lo, hi in zip(edges[::2], edges[1::2], strict=True):
+            pieces.append(_piece(ep, int(lo), int(hi)))
+    pairs = np.array(held, np.int64).reshape(-1, 2)
+    actions = np.array([episodes[e].actions[t] for e, t in pairs], np.int64)
+    return pieces, pairs, actions
+
+
+def _piece(ep: Any, lo: int, hi: int) -> Any:
+    """Steps lo..hi-1 of `ep` as an episode; it ends as the original does only at its end."""
+    term = np.asarray(ep.terminations[lo:hi], bool).copy()
+    trunc = np.asarray(ep.truncations[lo:hi], bool).copy()
+    if hi < ep.length:
+        term[-1], trunc[-1] = False, True
+    return dataclasses.replace(
+        ep,
+        observations=ep.observations[lo : hi + 1],
+        actions=ep.actions[lo:hi],
+        rewards=ep.rewards[lo:hi],
+        terminations=term,
+        truncations=trunc,
+        lives=ep.lives[lo:hi],
+        rgb=None,
+    )
+
+
+def stacked_states(episodes: list[Any], pairs: np.ndarray, stack: int) -> np.ndarray:
+    """The states at (episode, step) `pairs`: the last `stack` frames up to the step, the
+    episode's first frame repeated before its start (as the buffer and `FrameStack` do)."""
+    out = np.empty((len(pairs), stack, *episodes[0].observations.shape[1:]), np.uint8)
+    for e in np.unique(pairs[:, 0]):
+        rows = np.flatnonzero(pairs[:, 0] == e)
+        t = pairs[rows, 1][:, None] + np.arange(-(stack - 1), 1)[None, :]
+        out[rows] = episodes[e].observations[np.maximum(t, 0)]
+    return out
+
+
+def synthetic(episodes: list[Any], seed: int = 0) -> list[Any]:
+    """Each episode's actions replaced by uniform draws, painted into the frame they act on."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for ep in episodes:
+        k = rng.integers(len(SYNTHETIC_ACTIONS), size=ep.length)
+        obs = np.array(ep.observations)
+        for i, (r, c) in enumerate(_CORNERS):
+            rows = np.flatnonzero(k == i)
+            obs[rows, r : r + _SQUARE, c : c + _SQUARE] = 255
+        actions = np.asarray(SYNTHETIC_ACTIONS, np.int32)[k]
+        out.append(dataclasses.replace(ep, observations=obs, actions=actions, rgb=None))
+    return out
+
+
+def parse_variant(spec: str) -> tuple[str, dict[str, Any]]:
+    """'dqfd:lr=0.001,margin=0.5' -> ('dqfd', {'lr': 0.001, 'margin': 0.5})."""
+    name, _, rest = spec.partition(":")
+    over: dict[str, Any] = {}
+    for item in filter(None, rest.split(",")):
+        key, _, value = item.partition("=")
+        over[key] = json.loads(value) if value not in ("true", "false") else value == "true"
+    return name, over
+
+
+@dataclasses.dataclass
+class Curve:
+    variant: str
+    updates: list[int]
+    agreement: list[float]
+    seconds: float
+
+    def first(self, level: float) -> int | None:
+        hits = (u for u, a in zip(self.updates, self.agreement, strict=True) if a >= level)
+        return next(hits, None)
+
+
+def pretrain_curve(
+    variant: str,
+    settings: Any,
+    pieces: list[Any],
+    states: np.ndarray,
+    actions: np.ndarray,
+    updates: int,
+    eval_every: int,
+    base: dict[str, Any],
+    seed: int = 0,
+) -> Curve:
+    """Agreement with `actions` on `states` every `eval_every` updates of pre-training."""
+    import torch
+
+    from dqfd.config import preset
+    from dqfd.runlog import ProgressDisplay, RunDir
+    from dqfd.train import Trainer
+
+    name, over = parse_variant(variant)
+    cfg = preset(name, **{**base, **over, "pretrain_updates": updates, "seed": seed,
+                          "log_every": 10**9, "checkpoint_every": 0})  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        trainer = Trainer(cfg, RunDir(tmp), settings, pieces, torch.device("cpu"),
+                          ProgressDisplay(False))  # fmt: skip
+        xs, ys = [0], [agreement(trainer.agent, states, actions)]
+        t0 = time.perf_counter()
+        while trainer.updates < updates:
+            trainer.learn()
+            if trainer.updates % eval_every == 0:
+                xs.append(trainer.updates)
+                ys.append(agreement(trainer.agent, states, actions))
+                print(f"  {variant}: update {xs[-1]:>6}  agreement {ys[-1]:.3f}", flush=True)
+        return Curve(variant, xs, ys, time.perf_counter() - t0)
+
+
+def agreement(agent: Any, states: np.ndarray, actions: np.ndarray, chunk: int = 256) -> float:
+    """Share of `states` on which the agent's greedy action is the demonstrator's."""
+    import torch
+
+    hits = 0
+    with torch.no_grad():
+        for i in range(0, len(states), chunk):
+            q = agent.work(agent._states([states[i : i + chunk]])).float()
+            hits += int((q.argmax(1).cpu().numpy() == actions[i : i + chunk]).sum())
+    return hits / len(states)
+
+
+def table(curves: list[Curve], majority: float, updates: int) -> str:
+    """The updates-to-agreement table in markdown."""
+    head = "| variant | " + " | ".join(f"updates to {int(lv * 100)}%" for lv in LEVELS)
+    lines = [head + " | final agreement | s per 100 updates |",
+             "|---|" + "---:|" * (len(LEVELS) + 2)]  # fmt: skip
+    for c in curves:
+        cells = [str(c.first(lv)) if c.first(lv) is not None else f"> {updates}" for lv in LEVELS]
+        per100 = 100 * c.seconds / max(1, c.updates[-1])
+        lines.append(f"| {c.variant} | " + " | ".join(cells)
+                     + f" | {c.agreement[-1]:.3f} | {per100:.1f} |")  # fmt: skip
+    lines.append(f"\nCommonest held-out action: {majority:.3f} of the held-out states.")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--demos", default="experiments/demos/pong.h5")
+    ap.add_argument("--synthetic", action="store_true", help="the data-defect check")
+    ap.add_argument("--variants", default=None, help="comma-separated; see the module doc "
+                    "(separate variants with ';' when overrides contain commas)")  # fmt: skip
+    ap.add_argument("--updates", type=int, default=None)
+    ap.add_argument("--eval-every", type=int, default=None)
+    ap.add_argument("--base", default='{"lr": 0.00025, "target_update": 1000}',
+                    help="JSON overrides every variant starts from")  # fmt: skip
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--out", default=None, help="also write the table (markdown) and curves "
+                    "(JSON) here, as PATH.md / PATH.json")  # fmt: skip
+    args = ap.parse_args(argv)
+    import torch
+
+    from dqfd.train import load_demos
+
+    torch.set_num_threads(args.threads)
+    settings, episodes = load_demos(args.demos)
+    if args.synthetic:
+        episodes = synthetic(episodes, args.seed)
+    updates = args.updates or (400 if args.synthetic else 3000)
+    every = args.eval_every or (25 if args.synthetic else 100)
+    default = "imitation;dqfd" if args.synthetic else "imitation;dqfd"
+    raw = args.variants or default
+    variants = raw.split(";") if ";" in raw or ":" in raw else raw.split(",")
+    pieces, pairs, actions = split_demos(episodes, seed=args.seed)
+    states = stacked_states(episodes, pairs, 4)
+    majority = float(np.bincount(actions).max() / len(actions))
+    kind = "synthetic (action painted into the last frame)" if args.synthetic else "recorded"
+    print(f"# Pre-training: updates to agreement with the demonstrator on held-out states\n\n"
+          f"{describe()}, {args.threads} threads\n"
+          f"demos: {args.demos} ({kind} actions), {sum(p.length for p in pieces)} training "
+          f"transitions in {len(pieces)} pieces, {len(actions)} held out\n"
+          f"base overrides: {args.base}; {updates} updates, agreement every {every}\n",
+          flush=True)  # fmt: skip
+    base = json.loads(args.base)
+    curves = [pretrain_curve(v, settings, pieces, states, actions, updates, every, base,
+                             args.seed) for v in variants]  # fmt: skip
+    text = table(curves, majority, updates)
+    print("\n" + text)
+    if args.out:
+        Path(args.out + ".md").write_text(text + "\n")
+        Path(args.out + ".json").write_text(json.dumps(
+            {"demos": args.demos, "synthetic": args.synthetic, "base": base, "seed": args.seed,
+             "majority": majority, "machine": describe(),
+             "curves": [dataclasses.asdict(c) for c in curves]}, indent=1) + "\n")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
