@@ -155,6 +155,12 @@ def demo_score(tb: Testbed) -> tuple[float, int]:
     return float(np.mean(scores)), len(scores)
 
 
+def _policy(tb: Testbed) -> str:
+    """The `--policy` the testbed's demonstrations were recorded with."""
+    rec = tb.record
+    return f"`{rec[rec.index('--policy') + 1]}`" if "--policy" in rec[:-1] else "the demo file"
+
+
 def _machine(folder: Path) -> str:
     """The machine the runs name in their config.json, with this CPU's model."""
     from benchmarks.machine import cpu_model
@@ -276,7 +282,7 @@ def _analyze(tb: Testbed, root: Path, results: Path) -> str:
         f"Budget per run: {pre} pre-training updates (presets that pre-train), {steps} "
         f"environment steps with one update each; other settings shared by every preset: "
         f"`{json.dumps(shared)}` (the rest are the paper's defaults). "
-        f"Demonstrations: {demo_n} scripted episodes "
+        f"Demonstrations: {demo_n} episodes of {_policy(tb)} "
         f"(mean score {demo_mean:.1f}); random policy: {random:.1f}. "
         f"Mean ± 95% t-interval over seeds.",
         "",
@@ -332,11 +338,13 @@ def write_index(results: Path) -> None:
     from experiments.run import CONFIGS
 
     names = [p.stem for p in sorted(CONFIGS.glob("*.json")) if (results / f"{p.stem}.md").exists()]
+    sections = [results / f"{n}{kind}.md" for n in names for kind in ("", "_vs_demo")]
+    head = [results / "versus-demo.md"] if (results / "versus-demo.md").exists() else []
     (results / "README.md").write_text(
         "# Results of the small-scale comparisons\n\n"
         "Each section is written by `python -m experiments.analyze TESTBED` from the runs of "
         "`python -m experiments.run TESTBED`; see ../README.md for the setup and the findings.\n\n"
-        + "\n".join((results / f"{n}.md").read_text() for n in names)
+        + "\n".join(p.read_text() for p in head + sections if p.exists())
     )
 
 
@@ -346,9 +354,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--root", default=str(RUNS))
     ap.add_argument("--results", default=str(RESULTS))
     args = ap.parse_args(argv)
+    from experiments.versus_demo import analyze_versus, write_versus_demo
+
     try:
+        versus = False
         for name in args.testbeds:
-            print(analyze(load_testbed(name), Path(args.root), Path(args.results)))
+            tb = load_testbed(name)
+            print(analyze(tb, Path(args.root), Path(args.results)))
+            versus |= analyze_versus(tb, Path(args.root), Path(args.results)) is not None
+        if versus:
+            print(write_versus_demo(Path(args.results)))
         write_index(Path(args.results))
     except (ValueError, OSError) as e:
         print(f"Error: {e}", file=sys.stderr)

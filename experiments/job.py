@@ -101,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
         print("usage: python -m experiments.job RUN_DIR SPEC_JSON", file=sys.stderr)
         return 2
     try:
-        s = run_job(Path(args[0]), json.loads(args[1]))
+        spec = json.loads(args[1])
+        s = run_job(Path(args[0]), spec, resume=bool(spec.get("resume", False)))
     except RunInterrupted as e:
         print(e, file=sys.stderr)
         return 130

@@ -10,7 +10,8 @@ that every preset gets alike. Runs are queued seed-major (seed 0 of every preset
 seed 1, ...) so that a sweep cut short has the same number of seeds for each preset. Each run
 is a subprocess (`python -m experiments.job`) with one torch thread, under `nice`; at most
 `--jobs` run at once. A run directory holding `done.json` is kept, so the command resumes a
-sweep; a run directory without it (an interrupted run) is started again from scratch.
+sweep; an interrupted run continues from its last checkpoint when it holds one of the same
+config (testbeds set `checkpoint_every`), and starts again from scratch otherwise.
 With `--ray [ADDRESS]` every run is a Ray task instead, on a cluster or a local Ray instance
 (experiments/ray_grid.py; experiments/README.md, "On a cluster").
 """
@@ -133,6 +134,7 @@ class Job:
     seed: int
     out: Path
     device: str = "cpu"
+    resume: bool = False  # continue from the checkpoint in `out`
 
     def spec(self) -> dict[str, Any]:
         """What `experiments.job` needs to train and evaluate this run."""
@@ -145,6 +147,7 @@ class Job:
             "eval_episodes": self.testbed.eval_episodes,
             "eval_max_steps": self.testbed.eval_max_steps,
             "device": self.device,
+            "resume": self.resume,
         }
 
     def command(self) -> list[str]:
@@ -165,6 +168,13 @@ def plan(testbeds: list[Testbed], root: Path, device: str = "cpu") -> list[Job]:
     return jobs
 
 
+def resumable(job: Job) -> bool:
+    """Whether `job.out` holds a checkpoint of exactly this job's config."""
+    from experiments.job import holds_run_of
+
+    return (job.out / "checkpoint.pt").exists() and holds_run_of(job.out, job.spec())
+
+
 def execute(jobs: list[Job], parallel: int) -> int:
     """Run `jobs` with at most `parallel` at once, printing each start and end; failures."""
     pending = list(jobs)
@@ -175,14 +185,17 @@ def execute(jobs: list[Job], parallel: int) -> int:
     while pending or running:
         while pending and len(running) < parallel:
             job = pending.pop(0)
-            if job.out.exists():  # an interrupted run: start it again
-                shutil.rmtree(job.out)
+            if job.out.exists():  # an interrupted run: go on from its checkpoint, or afresh
+                job.resume = resumable(job)
+                if not job.resume:
+                    shutil.rmtree(job.out)
             job.out.parent.mkdir(parents=True, exist_ok=True)
             log = (job.out.parent / f"{job.out.name}.log").open("wb")
             proc = subprocess.Popen(job.command(), cwd=REPO, env=_env(), stdout=log,
                                     stderr=subprocess.STDOUT)  # fmt: skip
             started += 1
-            print(f"[{started}/{total}] start {job.testbed.name} {job.preset} seed {job.seed}",
+            how = " (resuming its checkpoint)" if job.resume else ""
+            print(f"[{started}/{total}] start {job.testbed.name} {job.preset} seed {job.seed}{how}",
                   flush=True)  # fmt: skip
             running.append((job, proc, time.monotonic()))
         time.sleep(0.5)

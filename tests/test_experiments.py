@@ -206,3 +206,89 @@ def test_results_index_keeps_every_testbed_in_config_order(tmp_path: Path) -> No
     write_index(tmp_path)
     text = (tmp_path / "README.md").read_text()
     assert "### CartPole, again" in text and "### MountainCar" in text
+
+
+def test_an_interrupted_run_with_a_checkpoint_of_its_config_is_resumed(
+    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from experiments.job import job_config
+
+    tb = run.Testbed("t", "t", "MountainCar-v0", "x.h5", [], ["dqfd", "imitation"], [0],
+                     overrides={"pretrain_updates": 20, "steps": 40})  # fmt: skip
+    jobs = [run.Job(tb, p, 0, tmp_path / "t" / f"{p}-s0") for p in tb.presets]
+    for j in jobs:  # both were interrupted; only dqfd's checkpoint is of its own config
+        j.out.mkdir(parents=True)
+        (j.out / "checkpoint.pt").write_bytes(b"x")
+        cfg = job_config(j.spec()).replace(seed=1 if j.preset == "imitation" else 0)
+        (j.out / "config.json").write_text(json.dumps({"config": cfg.to_dict()}))
+    script = ("import json, sys, pathlib; out = pathlib.Path(sys.argv[1]); "
+              "out.mkdir(parents=True, exist_ok=True); (out / 'done.json').write_text("
+              "json.dumps({'eval_mean': 0.0, 'episodes': 0, 'kept': (out / 'checkpoint.pt')"
+              ".exists(), 'resume': json.loads(sys.argv[2])['resume']}))")  # fmt: skip
+    monkeypatch.setattr(run.Job, "command", lambda self: [sys.executable, "-c", script,
+                                                          str(self.out), json.dumps(self.spec())])
+    assert run.execute(jobs, parallel=1) == 0
+    out = capsys.readouterr().out
+    assert "start t dqfd seed 0 (resuming its checkpoint)" in out
+    done = {j.preset: json.loads((j.out / "done.json").read_text()) for j in jobs}
+    assert done["dqfd"]["kept"] and done["dqfd"]["resume"]
+    assert not done["imitation"]["kept"] and not done["imitation"]["resume"]  # another config
+
+
+def _versus_testbed(tmp_path: Path, demo_scores: list[float]) -> run.Testbed:
+    from synthetic import synthetic_episode, write_synthetic
+
+    eps = [synthetic_episode(5, seed=k, rewards=[s, 0, 0, 0, 0]) for k, s in enumerate(demo_scores)]
+    write_synthetic(tmp_path / "demo.h5", eps)
+    return run.Testbed("vs", "Game", "breakout", str(tmp_path / "demo.h5"),
+                       ["--policy", "human:breakout"], ["dqfd", "imitation"], [0, 1],
+                       overrides={"eval_every": 100, "eval_games": 2})  # fmt: skip
+
+
+def _eval_run(root: Path, name: str, pretrain: int, steps: int, evals: dict[int, list[float]],
+              final: list[float]) -> None:
+    d = root / "vs" / name
+    d.mkdir(parents=True)
+    lines = ["position,update,step,game,return,length"]
+    for pos, games in evals.items():
+        step = max(0, pos - pretrain)
+        lines += [f"{pos},{pos},{step},{k},{g},10" for k, g in enumerate(games)]
+    (d / "evals.csv").write_text("\n".join(lines) + "\n")
+    (d / "done.json").write_text(json.dumps({"updates": pretrain + steps, "steps": steps,
+                                             "eval_mean": float(np.mean(final)),
+                                             "eval_scores": final}))  # fmt: skip
+
+
+def test_versus_demonstrator_curves_and_table_by_hand(tmp_path: Path) -> None:
+    from experiments import versus_demo as vd
+
+    tb = _versus_testbed(tmp_path, [2.0, 4.0, 9.0])  # worst 2, mean 5, best 9
+    root, results = tmp_path / "runs", tmp_path / "results"
+    # DQfD: 200 pre-training updates, then 200 steps; seed means 1,6,8 / 3,4,12 at 100, 200, 300
+    _eval_run(root, "dqfd-s0", 200, 200, {0: [0, 0], 100: [1, 1], 200: [6, 6], 300: [8, 8]},
+              [10.0, 12.0])
+    _eval_run(root, "dqfd-s1", 200, 200, {0: [0, 0], 100: [2, 4], 200: [4, 4], 300: [12, 12],
+                                          400: [1, 1]}, [9.0, 11.0])  # fmt: skip
+    _eval_run(root, "imitation-s0", 200, 0, {0: [0, 0], 100: [3, 3], 200: [4, 4]}, [4.0, 4.0])
+    summary = vd.analyze_versus(tb, root, results)
+    assert summary is not None
+    runs = vd.load_curves(root, tb)
+    x, m, h = vd.mean_over_seeds(runs["dqfd"])
+    assert x.tolist() == [0, 100, 200, 300]  # only the positions every seed has
+    assert m.tolist() == [0.0, 2.0, 5.0, 10.0]
+    assert h[3] == pytest.approx(12.706 * np.std([8, 12], ddof=1) / np.sqrt(2))
+    assert vd.first_pass(x, m, 5.0) == 300  # 5.0 at 200 is not above the mean 5
+    assert vd.first_pass(x, m, 10.0) is None
+    dq = summary["presets"]["dqfd"]
+    assert dq["passes_mean"] == 300 and dq["best_game"] == 12.0 and dq["pretrain"] == 200
+    text = (results / "vs_vs_demo.md").read_text()
+    assert "step 100 (update 300)" in text and "s0: after pre-training (step 0)" in text
+    assert "s1: step 100 (update 300)" in text
+    assert (results / "vs_vs_demo.png").stat().st_size > 1000
+    table = vd.write_versus_demo(results)
+    row = next(line for line in table.splitlines() if line.startswith("| Game"))
+    assert "2 / 5.0 / 9" in row and "4.0" in row  # demonstrator; imitation's one seed
+    assert "10.5 ±" in row  # DQfD's final evaluations 11 and 10
+    assert "beats the demonstrator's best episode" in row and "imitation below it" in row
+    assert vd.describe_position(None, 5) == "not within the budget"
+    assert vd.describe_position(3, 5) == "update 3 of pre-training"
