@@ -1,0 +1,386 @@
+"""Simulated human players: a scripted demonstrator seen and played through a model of a person.
+
+`make_human(game, skill, env, seed)` returns a policy `(obs, info) -> action` for Pong,
+Freeway or Breakout. Every step the scripted demonstrator (recorder/scripted.py) decides
+what the perfect player would press on the screen as the person perceives it; the person
+then presses that decision late, holds keys, misjudges, and looks away:
+
+- **Reaction time.** The key pressed at step t is the decision made on the screen of step
+  t - d. d is drawn per decision (each key change) from a lognormal reaction time: median
+  `rt_median_s`, shape `rt_sigma`, in steps of 1/15 s (frame skip 4 at 60 frames/s = 66.7 ms
+  a step). Simple visual reaction time is about 200-250 ms; choosing between responses
+  takes longer, RT = a + b log2(N) (Hick 1952, Hyman 1953), and these games ask for one of
+  two directions (N = 2, one bit) against a slope of ~50-150 ms/bit that practice and a
+  compatible stimulus-response mapping flatten. Average: median 270 ms (4 steps). The
+  distribution is right-skewed as measured RTs are (lognormal / ex-Gaussian fits; Luce 1986).
+  Decisions are delayed, not the screen: the demonstrator is still run on every step's
+  screen, so its trackers (ball velocity from consecutive steps, Pong's paddle momentum
+  estimate, its new-episode check on `info["frame"]`) see one step after another; for a
+  fixed d this is the same as running it on the screen of d steps ago, and a d that changes
+  between decisions never shows it a repeated or skipped screen.
+- **Keys held.** Once the pressed key changes (a release included) it is kept for at least a
+  drawn hold: lognormal, median `hold_median_s`, never under 2 steps (133 ms). A deliberate
+  key tap lasts ~100 ms or more (dwell times in keystroke studies are ~80-130 ms, e.g.
+  Killourhy & Maxion 2009); only the episode's last run can be shorter (cut by its end).
+- **Misjudgement that grows with the horizon.** Positions the demonstrator reads are seen
+  with noise, so what it extrapolates from them is off by more the further ahead it looks:
+  Breakout's ball x and y get Gaussian noise (sd `noise` x the game's scale, in RAM units)
+  every step, and its landing point comes from one step's motion, so its error is about
+  sd x sqrt(2) x (steps until the ball lands) (+ sd); Pong's ball y gets the same, and the
+  slope it fits since the last bounce makes the error at the paddle grow with the distance
+  left to fly; Freeway's cars are seen at a distance from the chicken's column that is off
+  by a fraction e (drawn per car pass, sd `noise` x 0.1), an error in time-to-contact that
+  is proportional to it (Weber-like, as time-to-contact judgements are; Tresilian 1999).
+  Noise on what is perceived, rather than on a predicted target, keeps the demonstrators
+  untouched and makes near things (the ball at the paddle) seen better than far ones.
+- **Attention lapses.** When free to act, the player looks away at `lapses_per_min` on
+  average (a Poisson process) for a lognormal duration (median `lapse_median_s`, at least
+  2 steps), keeping the held key (probability `lapse_keep`) or releasing it, then resumes.
+  Lapses (responses slower than 500 ms) are what the psychomotor vigilance task counts
+  (Dinges & Powell 1985); the rate and duration here are calibration parameters, set within
+  what a player glancing away (or blinking in a long stare) would plausibly show.
+- **No two episodes alike.** The model's generator is seeded from (recorder seed, episode
+  reset seed, game), read from the environment when a new episode starts (its frame count
+  went back), so the same seeds give the same episode, byte for byte, and others differ.
+- **Skill.** `novice`, `average` (default) and `expert` scale reaction time, noise and lapses.
+  `average` is calibrated so that the mean score over 12 games (seeds 0-11) sits near the
+  human tester's score of Mnih et al. 2015 (Nature DQN), Extended Data Table 2: Pong 9.3,
+  Breakout 31.8, Freeway 29.6. The parameters that set the score (noise, lapses, reaction
+  time within the band above) were tuned against those; the reaction time and holds are
+  the measured human values.
+
+Measured (`python benchmarks/human_scores.py`, 12 games, seeds 0-11, recorder seed 0):
+
+CALIBRATION_TABLE
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from datasets.episode import Policy
+from recorder import scripted as _scripted
+from recorder.scripted import (
+    _BK_LEFT_WALL,
+    _BK_RIGHT_WALL,
+    _FW_DIRECTION,
+    _FW_HIT_X,
+    _PG_EDGES,
+    _PG_FOLLOW,
+    _PG_HIT_X,
+    _PG_IDLE_Y,
+    _PG_MID_Y,
+    _PG_POT,
+    _PG_WALLS,
+    BREAKOUT_BALL_X,
+    BREAKOUT_BALL_Y,
+    FREEWAY_CARS,
+    PONG_BALL_X,
+    PONG_BALL_Y,
+    _pong_paddle,
+    _reflect,
+    make_scripted,
+)
+
+STEP_S = 4 / 60  # one agent step: frame skip 4 at 60 emulator frames/s (66.7 ms)
+MIN_HOLD_STEPS = 2  # 133 ms: a deliberate key tap lasts ~100 ms or more
+MAX_DELAY_STEPS = 19  # decisions kept for the reaction delay (1.27 s)
+# Reference human scores: Mnih et al. 2015, Extended Data Table 2 ("human tester")
+HUMAN_REFERENCE = {"pong": 9.3, "breakout": 31.8, "freeway": 29.6}
+
+
+@dataclass(frozen=True)
+class Skill:
+    """A simulated player's parameters (times in seconds; `noise` scales each game's own)."""
+
+    rt_median_s: float  # reaction time: lognormal median
+    rt_sigma: float  # and shape (sd of log RT)
+    hold_median_s: float  # key hold: lognormal median, at least MIN_HOLD_STEPS
+    hold_sigma: float
+    noise: float  # perceptual noise, x the game's scale (GAMES)
+    lapses_per_min: float  # attention lapses per minute of play
+    lapse_median_s: float  # lapse duration: lognormal median
+    lapse_sigma: float
+    lapse_keep: float  # probability that a lapse keeps the held key (else releases it)
+
+
+SKILLS: dict[str, Skill] = {
+    "average": Skill(
+        rt_median_s=0.22, rt_sigma=0.25, hold_median_s=0.12, hold_sigma=0.3, noise=1.0,
+        lapses_per_min=1.0, lapse_median_s=0.5, lapse_sigma=0.5, lapse_keep=0.5,
+    ),
+    # slower, noisier, more distracted; and quicker, steadier, more focused
+    "novice": Skill(
+        rt_median_s=0.28, rt_sigma=0.3, hold_median_s=0.15, hold_sigma=0.35, noise=2.0,
+        lapses_per_min=3.0, lapse_median_s=0.7, lapse_sigma=0.5, lapse_keep=0.5,
+    ),
+    "expert": Skill(
+        rt_median_s=0.19, rt_sigma=0.2, hold_median_s=0.12, hold_sigma=0.25, noise=0.5,
+        lapses_per_min=0.5, lapse_median_s=0.4, lapse_sigma=0.5, lapse_keep=0.5,
+    ),
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Game:
+    """How a game is perceived: the scripted demonstrator, the RAM it reads, the noise scale."""
+
+    scripted: str
+    ale_game: str
+    noise: float  # sd of position noise (RAM units; Freeway: sd of the time-to-contact fraction)
+
+
+GAMES: dict[str, Game] = {
+    "pong": Game("pong", "Pong", noise=1.0),
+    "breakout": Game("breakout", "Breakout", noise=0.3),
+    "freeway": Game("freeway", "Freeway", noise=0.01),
+}
+
+
+def skill_params(skill: str) -> Skill:
+    """The parameters of `skill`; ValueError names the known ones."""
+    if skill not in SKILLS:
+        raise ValueError(f"unknown skill {skill!r}; known: {', '.join(SKILLS)}")
+    return SKILLS[skill]
+
+
+def _steps(rng: np.random.Generator, median_s: float, sigma: float, size: Any = None) -> Any:
+    """Lognormal durations (median `median_s`, shape `sigma`) rounded to whole steps."""
+    return np.rint(median_s * np.exp(sigma * rng.standard_normal(size)) / STEP_S).astype(np.int64)
+
+
+def reaction_delays(skill: Skill, rng: np.random.Generator, size: int) -> np.ndarray:
+    """`size` reaction delays in steps, as the model draws them (1 .. MAX_DELAY_STEPS)."""
+    return np.clip(_steps(rng, skill.rt_median_s, skill.rt_sigma, size), 1, MAX_DELAY_STEPS)
+
+
+def hold_steps(skill: Skill, rng: np.random.Generator, size: int) -> np.ndarray:
+    """`size` key holds in steps, as the model draws them (at least MIN_HOLD_STEPS)."""
+    return np.maximum(_steps(rng, skill.hold_median_s, skill.hold_sigma, size), MIN_HOLD_STEPS)
+
+
+class _SeenALE:
+    """The emulator as the person sees it: `getRAM()` returns the perceived RAM of this step."""
+
+    def __init__(self, ale: Any):
+        self._ale = ale
+        self.ram: np.ndarray = ale.getRAM()
+
+    def getRAM(self) -> np.ndarray:  # noqa: N802 (ALE's name)
+        return self.ram
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._ale, name)
+
+
+class _SeenEnv:
+    """`env` with `ale` replaced by what the person sees (the demonstrator reads `env.ale`)."""
+
+    def __init__(self, env: Any):
+        self._env = env
+        self.ale = _SeenALE(env.ale)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._env, name)
+
+
+# RAM bytes of the ball (x, y): seen late and extrapolated across the delay
+_BALL = {"pong": (PONG_BALL_X, PONG_BALL_Y), "breakout": (BREAKOUT_BALL_X, BREAKOUT_BALL_Y)}
+# walls the ball bounces off, the axis they bound (0 = x, 1 = y) and where
+_WALLS = {"pong": (1, _PG_WALLS), "breakout": (0, (_BK_LEFT_WALL, _BK_RIGHT_WALL))}
+
+
+class _Perception:
+    """What the person sees of `ram` now, from the RAM of the last steps (`history`, newest last).
+
+    The ball is where it was `delay` steps ago, carried forward along its motion then (off
+    the walls), plus Gaussian noise of sd `sd` on each coordinate. Freeway's cars, which
+    move at fixed speeds, are carried forward exactly and seen with a time-to-contact error.
+    The player's own paddle or chicken is seen as it is now.
+    """
+
+    def __init__(self, game: str, sd: float):
+        self.game, self.sd = game, sd
+        self.reset()
+
+    def reset(self) -> None:
+        self.fw_error = np.zeros(10)  # Freeway: time-to-contact fraction per lane
+        self.fw_distance = np.full(10, 1 << 20)
+
+    def __call__(self, history: deque, delay: int, rng: np.random.Generator) -> np.ndarray:
+        ram = history[-1].copy()
+        if self.game in _BALL:
+            bx, by = _BALL[self.game]
+            k = len(history) - 1 - min(delay, len(history) - 1)  # the step it was seen
+            old = history[k]
+            if not old[by]:
+                ram[by] = 0  # no ball was in play then
+            else:
+                pos = np.array([old[bx], old[by]], np.float64)
+                if k > 0 and history[k - 1][by]:  # carry it forward along its motion then
+                    before = history[k - 1]
+                    pos += (len(history) - 1 - k) * (pos - [before[bx], before[by]])
+                    axis, (lo, hi) = _WALLS[self.game]
+                    pos[axis] = _reflect(pos[axis], lo, hi)
+                pos += self.sd * rng.standard_normal(2)
+                ram[bx] = np.clip(np.rint(pos[0]), 0, 255)
+                ram[by] = np.clip(np.rint(pos[1]), 1, 255)
+        elif self.game == "freeway":
+            x = ram[FREEWAY_CARS].astype(np.int64)
+            centre = (_FW_HIT_X[0] + _FW_HIT_X[1]) // 2
+            # how far each car must still drive to the chicken's column (lanes wrap at 160)
+            distance = (_FW_DIRECTION * (centre - x)) % 160
+            new_car = distance > self.fw_distance + 40  # it passed: judge the next one afresh
+            self.fw_error[new_car] = self.sd * rng.standard_normal(int(new_car.sum()))
+            self.fw_distance = distance
+            seen = distance * (1 + self.fw_error)
+            ram[FREEWAY_CARS] = np.rint(centre - _FW_DIRECTION * seen).astype(np.int64) % 160
+        return ram
+
+
+def _pong_for_people(env: Any, player: HumanPlayer) -> Policy:
+    """Pong as a person plays it: taps of a drawn length toward where the ball will arrive.
+
+    The scripted demonstrator's exact plans rely on one-step moves (a two-step tap moves the
+    paddle's controller 46 units, the paddle's reach is 19), and with taps of 2+ steps it
+    loses every point; so this player, as people do, chooses at each decision between
+    tapping up, tapping down (for the drawn hold) and waiting, by where each leaves the
+    paddle when the ball arrives: the paddle is simulated with the scripted demonstrator's
+    momentum model (`_pong_paddle`), from the keys the player pressed. It aims, like the
+    demonstrator, the paddle's edge at the ball for a steep return, at an edge drawn per
+    approach (0 or 15 as the scripted one, or a safer 4 or 11: the player sees the ball at
+    both and does not always go for the edge). The ball is what the perception model sees.
+    """
+    noop, up, down = _scripted._action_ids(env, "NOOP", "RIGHT", "LEFT")
+    ale = env.ale
+    s: dict[str, Any] = {"frame": 1 << 62}
+
+    def act(obs: np.ndarray, info: dict[str, Any]) -> int:
+        ram = ale.getRAM()
+        y, bx, by = int(ram[_scripted.PONG_PADDLE]), int(ram[PONG_BALL_X]), int(ram[PONG_BALL_Y])
+        frame = int(info.get("frame", 0))
+        if frame <= s["frame"]:
+            s.update(y=float(y), pot=float(y), prev=float(y), ball=None, edge=None)
+        s["frame"] = frame
+        phase = (ale.getEpisodeFrameNumber() + 1) % 2
+        # the paddle after the last step's keys; the difference from what is seen corrects it
+        move = {up: -1, down: 1}.get(player.key, 0)  # the key it pressed (held or not)
+        y_, pot, prev = _pong_paddle(s["y"], s["pot"], s["prev"], np.array([[move]]), 4, phase)
+        error = 2.0 * (y - float(y_[0]))
+        s.update(y=float(y), pot=float(np.clip(pot[0] + error, *_PG_POT)),
+                 prev=float(np.clip(prev[0] + error, *_PG_POT)))  # fmt: skip
+        last, s["ball"] = s["ball"], ((bx, by) if by else None)
+        target, frames = float(_PG_IDLE_Y), None
+        if by and last is not None:
+            dx, dy = bx - last[0], by - last[1]
+            if 0 < dx and bx < _PG_HIT_X:
+                frames = _PG_HIT_X - bx
+                at_hit = _reflect(by + dy / dx * frames, *_PG_WALLS)
+                if s["edge"] is None:  # a new approach: choose where to meet it
+                    s["edge"] = int(player.rng.integers(2))
+                edges = _PG_EDGES if s["edge"] == 0 else (4, 11)
+                target = at_hit - edges[int(at_hit <= _PG_MID_Y)]
+            elif dx < 0:
+                s["edge"] = None
+                target = by - _PG_FOLLOW
+        horizon = frames if frames is not None and frames <= 48 else 48
+        taps = player.next_hold
+        steps = max((horizon + 3) // 4, taps)
+        plans = np.zeros((3, steps))
+        plans[0, :taps], plans[2, :taps] = -1, 1
+        end = _pong_paddle(s["y"], s["pot"], s["prev"], plans, horizon, phase)
+        where = end[0] if frames is not None and frames <= 48 else end[1]  # else: at rest
+        move = int(np.argmin(np.abs(where - target) + [0.5, 0.0, 0.5])) - 1
+        return down if move > 0 else up if move < 0 else noop
+
+    return act
+
+
+class HumanPlayer:
+    """A policy `(obs, info) -> action`: the scripted demonstrator `game` played by a person.
+
+    See the module docstring for the model; `skill` is a name in SKILLS or a Skill.
+    """
+
+    def __init__(self, game: str, skill: str | Skill, env: Any, seed: int = 0):
+        if game not in GAMES:
+            raise ValueError(f"unknown human game {game!r}; known: {', '.join(sorted(GAMES))}")
+        self.game = game
+        self.skill = skill_params(skill) if isinstance(skill, str) else skill
+        self.seed = int(seed)
+        self.env = env
+        self._seen = _SeenEnv(env)
+        if game == "pong":
+            self._scripted = _pong_for_people(self._seen, self)
+        else:
+            self._scripted = make_scripted(GAMES[game].scripted, self._seen)
+        self._perceive = _Perception(game, GAMES[game].noise * self.skill.noise)
+        self.release = 0  # NOOP: no key pressed (action 0 in the minimal and full sets)
+        self._lapse_p = self.skill.lapses_per_min * STEP_S / 60  # per step
+        self._frame = 1 << 62
+        self.lapsed_steps = 0  # steps spent in lapses this episode (for checks)
+
+    def _new_episode(self) -> None:
+        episode_seed = getattr(self.env, "np_random_seed", None)
+        episode_seed = 0 if episode_seed is None or episode_seed < 0 else int(episode_seed)
+        salt = sum(ord(c) << (8 * i) for i, c in enumerate(self.game))
+        self.rng = np.random.default_rng([self.seed, episode_seed, salt])
+        self._perceive.reset()
+        self._history: deque[np.ndarray] = deque(maxlen=MAX_DELAY_STEPS + 2)
+        self.key = self.release
+        self.hold = 0  # steps the current key must still be held
+        self.lapse = 0  # steps of the current lapse still to come
+        self.delay = self._delay()
+        self.next_hold = int(hold_steps(self.skill, self.rng, 1)[0])  # of the next key change
+        self.lapsed_steps = 0
+
+    def _delay(self) -> int:
+        return int(reaction_delays(self.skill, self.rng, 1)[0])
+
+    def __call__(self, obs: np.ndarray, info: dict[str, Any]) -> int:
+        frame = int(info.get("frame", 0))
+        if frame <= self._frame:  # the emulator's frame count went back: a new episode
+            self._new_episode()
+        self._frame = frame
+        self._history.append(self.env.ale.getRAM().copy())
+        # the demonstrator runs every step on what is seen, so its trackers stay in step
+        self._seen.ale.ram = self._perceive(self._history, self.delay, self.rng)
+        wanted = int(self._scripted(obs, info))
+        if self.lapse > 0:  # looking away: the key stays as it was left
+            self.lapse -= 1
+            self.lapsed_steps += 1
+            return self.key
+        if self.hold > 0:
+            self.hold -= 1
+            return self.key
+        if self.rng.random() < self._lapse_p:
+            s = self.skill
+            self.lapse = max(int(_steps(self.rng, s.lapse_median_s, s.lapse_sigma)), MIN_HOLD_STEPS)
+            if self.rng.random() >= s.lapse_keep:
+                self.key = self.release
+            self.lapse -= 1
+            self.lapsed_steps += 1
+            return self.key
+        if wanted != self.key:  # a decision: press the new key, hold it, react anew next time
+            self.key = wanted
+            self.hold = self.next_hold - 1
+            self.next_hold = int(hold_steps(self.skill, self.rng, 1)[0])
+            self.delay = self._delay()
+        return self.key
+
+
+def make_human(game: str, skill: str, env: Any, seed: int = 0) -> Policy:
+    """A simulated `skill` player of `game` (pong, breakout, freeway) for `env`.
+
+    `seed` is the recorder's seed; each episode's generator also takes its reset seed.
+    """
+    return HumanPlayer(game, skill, env, seed)
+
+
+def with_skill(skill: str, **changes: float) -> Skill:
+    """`skill`'s parameters with some changed (for calibration)."""
+    return replace(skill_params(skill), **changes)
