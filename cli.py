@@ -214,6 +214,9 @@ def _print_inspection(
             "decompresses cannot be detected" + ("; frames not read (--quick)" if quick else "")
         )
     console.print(line, highlight=False)
+    from datasets.summary import digest_line
+
+    console.print(digest_line(summary, quick), highlight=False)
     if replays is not None:
         bad = [r for r in replays if r.ok is False]
         skipped = [r for r in replays if r.ok is None]
@@ -397,7 +400,17 @@ def _load_checkpoint_policy(path: str, settings: Any) -> Any:
 @main.command(cls=_RecordCommand)
 @click.option("--game", default="hero", show_default=True, help="ALE game or gymnasium id.")
 @click.option("--out", default="demos.h5", show_default=True, help="Demo file (appended to).")
-@click.option("--episodes", type=click.IntRange(min=1), help="Stop after N saved episodes.")
+@click.option(
+    "--episodes",
+    type=click.IntRange(min=1),
+    help="Stop after N saved episodes (with --play-minutes: at most N).",
+)
+@click.option(
+    "--play-minutes",
+    type=FiniteRange(1 / 3600, 1e6, "a number of minutes from 1/3600 to 1e6"),
+    help="Headless: keep recording whole episodes until they sum to M emulator minutes "
+    "(15 steps/s; each episode still ends at game over or --max-minutes).",
+)
 @click.option(
     "--max-minutes",
     type=FiniteRange(1 / 3600, MAX_MINUTES, f"a number of minutes from 1/3600 to {MAX_MINUTES:g}"),
@@ -426,7 +439,9 @@ def _load_checkpoint_policy(path: str, settings: Any) -> Any:
 @click.option("--rgb/--no-rgb", default=False, help="Also store the full-resolution screen.")
 @click.option(
     "--policy",
-    help="Record a policy instead of the keyboard: random, scripted:<name>, or a checkpoint.",
+    help="Record a policy instead of the keyboard: random, scripted:<name> (breakout, "
+    "cartpole, freeway, mountaincar, pong), human:<game>[:novice|average|expert] (a "
+    "simulated person; games breakout, freeway, pong; default average), or a checkpoint.",
 )
 @click.option("--headless", is_flag=True, help="No window, full speed (needs --policy).")
 @interrupt_exits(lambda kw: f"every episode finished before Ctrl-C is saved in {kw['out']}")
@@ -435,6 +450,7 @@ def record(
     game: str,
     out: str,
     episodes: int | None,
+    play_minutes: float | None,
     max_minutes: float,
     speed: float | None,
     zoom: int | None,
@@ -448,6 +464,8 @@ def record(
 
     if headless and policy is None:
         raise click.UsageError("--headless needs --policy (nobody can play without a window)")
+    if play_minutes is not None and not headless:
+        raise click.UsageError("--play-minutes needs --headless (a window records until closed)")
     if not headless:
         from recorder.display import NoDisplayError, open_video
 
@@ -476,13 +494,18 @@ def record(
         env = make_env(settings, keep_rgb=rgb)
         try:
             results = record_policy(
-                settings, factory(env), out, env, episodes or 1, source, seed, rgb, echo=click.echo
-            )
+                settings, factory(env), out, env, episodes or (None if play_minutes else 1),
+                source, seed, rgb, echo=click.echo, play_minutes=play_minutes,
+            )  # fmt: skip
         except KeyboardInterrupt:  # every episode finished before this one is already saved
             click.echo(f"interrupted; the episodes finished so far are in {out}", err=True)
             raise SystemExit(130) from None
         scores = [s for _, s, _ in results]
-        click.echo(f"mean score {sum(scores) / len(scores):g} over {len(scores)} episode(s)")
+        steps = sum(n for n, _, _ in results)
+        click.echo(
+            f"mean score {sum(scores) / len(scores):g} over {len(scores)} episode(s), "
+            f"{steps} steps ({steps * settings.frame_skip / 60 / FRAMES_PER_SECOND:.1f} min)"
+        )
         return
 
     import pygame
