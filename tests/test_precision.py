@@ -170,13 +170,22 @@ def breakout_runs(tmp_path_factory) -> dict[str, Path]:
             for p in ("fp32", "bf16")}  # fmt: skip
 
 
+# How far apart two fp32 runs of the fixture's setting land when only the seed differs: the
+# largest relative difference of the mean loss over updates 101-300 among seeds 0-5 (measured
+# on a Skylake-SP without bf16 units: J_DQ 0.0539-0.0613, J_n 0.2568-0.2710, J_E
+# 0.5894-0.6230). bf16 against fp32 of the same seed differed by at most 6.8%, 2.4% and 2.1%
+# there. Over updates 251-300 alone (5 metric rows) one seed's J_DQ moved by up to 25% between
+# bf16 and fp32, as much as between two seeds: a bar on that one number fails by chance.
+SEED_SPREAD = {"dq": 0.14, "nstep": 0.06, "supervised": 0.06}
+
+
 def test_bf16_learns_as_fp32_does(breakout_runs):
-    fp32, bf16 = losses(breakout_runs["fp32"]), losses(breakout_runs["bf16"])
-    print("last 50 updates, fp32", fp32, "bf16", bf16)
+    fp32, bf16 = (losses(breakout_runs[p], 101, 300) for p in ("fp32", "bf16"))
+    print("updates 101-300, fp32", fp32, "bf16", bf16)
     for run in breakout_runs.values():  # both learned: the supervised loss fell from the start
         assert losses(run)["supervised"] < 0.9 * losses(run, 1, 10)["supervised"]
-    for k in fp32:
-        assert bf16[k] == pytest.approx(fp32[k], rel=0.10), k
+    for k in fp32:  # bf16 lands no farther from fp32 than another seed would
+        assert bf16[k] == pytest.approx(fp32[k], rel=SEED_SPREAD[k]), k
     states = demo_states(SAMPLE)
     nets = {p: load_network(run)[0] for p, run in breakout_runs.items()}
     a, b = greedy(nets["fp32"], states), greedy(nets["bf16"], states)
