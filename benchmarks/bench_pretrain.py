@@ -19,7 +19,8 @@ that aligns stacks and actions must learn it to ~100% in a few hundred updates, 
 stack is off by a frame stays near 25%.
 
 Variants are preset names with `key=value` overrides, e.g. `dqfd`, `imitation`,
-`dqfd:lr=0.001`, `dqfd:lambda_dq=0,lambda_nstep=0`. Every variant starts from the same base
+`dqfd:lr=0.001`, `dqfd:lambda_dq=0,lambda_nstep=0`, `dqfd:init=he`; separate variants with
+';' (or ',' when none has overrides). Every variant starts from the same base
 overrides (`--base`, by default the Atari testbeds' lr 2.5e-4 and target_update 1000).
 """
 
@@ -120,7 +121,10 @@ def parse_variant(spec: str) -> tuple[str, dict[str, Any]]:
     over: dict[str, Any] = {}
     for item in filter(None, rest.split(",")):
         key, _, value = item.partition("=")
-        over[key] = json.loads(value) if value not in ("true", "false") else value == "true"
+        try:
+            over[key] = json.loads(value)  # numbers, true/false
+        except json.JSONDecodeError:
+            over[key] = value  # a bare string: init=he
     return name, over
 
 
@@ -147,7 +151,8 @@ def pretrain_curve(
     base: dict[str, Any],
     seed: int = 0,
 ) -> Curve:
-    """Agreement with `actions` on `states` every `eval_every` updates of pre-training."""
+    """Agreement with `actions` on `states` every `eval_every` updates of pre-training; the
+    trained learner is left in the curve's `agent` attribute."""
     import torch
 
     from dqfd.config import preset
@@ -168,7 +173,9 @@ def pretrain_curve(
                 xs.append(trainer.updates)
                 ys.append(agreement(trainer.agent, states, actions))
                 print(f"  {variant}: update {xs[-1]:>6}  agreement {ys[-1]:.3f}", flush=True)
-        return Curve(variant, xs, ys, time.perf_counter() - t0)
+        curve = Curve(variant, xs, ys, time.perf_counter() - t0)
+        curve.agent = trainer.agent  # not a field: kept out of the JSON
+        return curve
 
 
 def agreement(agent: Any, states: np.ndarray, actions: np.ndarray, chunk: int = 256) -> float:

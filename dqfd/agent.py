@@ -91,7 +91,8 @@ class Agent:
         self.dtype = torch.bfloat16 if self.precision == "bf16" else torch.float32
         torch.manual_seed(cfg.seed)
         self.online = build_network(
-            self.state_shape, self.n_actions, cfg.dueling, cfg.mlp_hidden, cfg.mlp_layers
+            self.state_shape, self.n_actions, cfg.dueling, cfg.mlp_hidden, cfg.mlp_layers,
+            cfg.init,
         ).to(self.device)
         self.memory_format = (
             torch.channels_last if cfg.channels_last and self.frames else torch.contiguous_format

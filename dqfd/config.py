@@ -17,6 +17,7 @@ from typing import Any
 SUPERVISED_KINDS = ("margin", "cross_entropy")
 TD_KINDS = ("huber", "mse")
 PRECISIONS = ("auto", "fp32", "bf16")
+INITS = ("torch", "he")  # dqfd.network.initialize
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,7 @@ class Config:
     eval_max_steps: int = 0  # step limit of each evaluation game; 0: the settings' limit
     # --- network ---------------------------------------------------------------------------
     dueling: bool = True  # dueling heads (value + advantage)
+    init: str = "torch"  # weight init: torch (its defaults) or he (N(0, 2/fan_in), zero biases)
     mlp_hidden: int = 128  # width of the vector-observation MLP
     mlp_layers: int = 2  # hidden layers of the vector-observation MLP
     channels_last: bool = True  # Atari network memory format (about 8% faster on CPU)
@@ -82,6 +84,8 @@ class Config:
             problems.append(f"supervised must be one of {', '.join(SUPERVISED_KINDS)}")
         if self.td_loss not in TD_KINDS:
             problems.append(f"td_loss must be one of {', '.join(TD_KINDS)}")
+        if self.init not in INITS:
+            problems.append(f"init must be one of {', '.join(INITS)}")
         if self.precision not in PRECISIONS:
             problems.append(f"precision must be one of {', '.join(PRECISIONS)}")
         for name in (

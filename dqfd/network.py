@@ -5,6 +5,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from dqfd.config import INITS
+
 
 class OutputLinear(nn.Linear):
     """The last layer of a Q-network: it runs in its own dtype (float32 in a bf16 compute copy,
@@ -94,19 +96,38 @@ def prepare_input(
     return x.to(dtype)
 
 
+def initialize(net: nn.Module, kind: str) -> nn.Module:
+    """Re-initialise `net`'s weights: "torch" keeps torch's defaults (uniform, bound
+    1/sqrt(fan_in) for weights and biases); "he" draws each hidden layer's weights from
+    N(0, 2 / fan_in) (He et al. 2015, for ReLU) and each output layer's from N(0, 1 / fan_in),
+    with zero biases, so activations keep their scale through the layers."""
+    if kind == "torch":
+        return net
+    if kind != "he":
+        raise ValueError(f"unknown init {kind!r}; known: {', '.join(INITS)}")
+    for m in net.modules():
+        if isinstance(m, (nn.Conv2d, nn.Linear)):
+            relu = not isinstance(m, OutputLinear)
+            nn.init.kaiming_normal_(m.weight, nonlinearity="relu" if relu else "linear")
+            nn.init.zeros_(m.bias)
+    return net
+
+
 def build_network(
     obs_shape: tuple[int, ...],
     n_actions: int,
     dueling: bool = True,
     mlp_hidden: int = 128,
     mlp_layers: int = 2,
+    init: str = "torch",
 ) -> nn.Module:
     """The Q-network for observations of `obs_shape` (one stacked state, without batch)."""
     if len(obs_shape) == 3:
         if obs_shape[1:] != (84, 84):
             raise ValueError(f"the Atari network takes (stack, 84, 84) input, got {obs_shape}")
-        return AtariQNetwork(obs_shape[0], n_actions, dueling)
+        return initialize(AtariQNetwork(obs_shape[0], n_actions, dueling), init)
     if len(obs_shape) == 1:
-        return VectorQNetwork(obs_shape[0], n_actions, mlp_hidden, mlp_layers, dueling)
+        net = VectorQNetwork(obs_shape[0], n_actions, mlp_hidden, mlp_layers, dueling)
+        return initialize(net, init)
     raise ValueError(f"no network for observations of shape {obs_shape}")
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from dqfd.network import AtariQNetwork, VectorQNetwork, build_network
@@ -49,3 +50,26 @@ def test_bad_shapes_rejected():
         build_network((4, 64, 64), 18)
     with pytest.raises(ValueError, match="shape"):
         build_network((2, 3), 4)
+
+
+def test_he_init_draws_weights_at_two_over_fan_in_and_zero_biases():
+    import math
+
+    from dqfd.network import OutputLinear, initialize
+
+    torch.manual_seed(0)
+    net = build_network((4, 84, 84), 18, init="he")
+    for m in net.modules():
+        if isinstance(m, (torch.nn.Conv2d, torch.nn.Linear)):
+            fan_in = m.weight[0].numel()
+            gain = 1.0 if isinstance(m, OutputLinear) else 2.0
+            assert m.weight.std().item() == pytest.approx(math.sqrt(gain / fan_in), rel=0.1)
+            assert abs(m.weight.mean().item()) < 0.1 * math.sqrt(gain / fan_in)
+            assert torch.count_nonzero(m.bias) == 0
+    torch.manual_seed(0)
+    default = build_network((4, 84, 84), 18)  # torch's init: uniform within 1/sqrt(fan_in)
+    conv = default.torso[0]
+    assert conv.weight.abs().max() <= 1 / math.sqrt(conv.weight[0].numel())
+    assert torch.count_nonzero(conv.bias) > 0
+    with pytest.raises(ValueError, match="unknown init"):
+        initialize(default, "xavier")
