@@ -51,6 +51,19 @@ def holds_run_of(out: Path, spec: dict[str, Any]) -> bool:
         return False
 
 
+def demo_fingerprint(path: Path) -> str:
+    """A short digest of what the demo file holds (each episode's seed, length, score and
+    source), stored in each run's done.json: a re-recorded file that plays other episodes (a
+    changed demonstrator) is then told apart from the one the finished runs learned from."""
+    import hashlib
+
+    from datasets.reader import DemoFile
+
+    with DemoFile(path) as f:
+        items = [(e.seed, e.length, round(e.score, 6), e.source) for e in f.episodes]
+    return hashlib.sha256(json.dumps(items).encode()).hexdigest()[:16]
+
+
 def run_job(out: Path, spec: dict[str, Any], resume: bool = False) -> dict[str, Any]:
     """Train `spec["preset"]` into `out`, evaluate it, and return (and write) the summary.
 
@@ -89,6 +102,8 @@ def run_job(out: Path, spec: dict[str, Any], resume: bool = False) -> dict[str, 
         "eval_mean": ev.mean,
         "eval_eps": cfg.eval_eps,
     }
+    if cfg.use_demos:
+        summary["demos_fingerprint"] = demo_fingerprint(Path(spec["demos"]))
     tmp = out / "done.json.tmp"
     tmp.write_text(json.dumps(summary, indent=2) + "\n")
     tmp.replace(out / "done.json")

@@ -95,6 +95,23 @@ def ensure_demos(tb: Testbed) -> None:
     subprocess.run(cmd, cwd=REPO, check=True, env=_env())
 
 
+def check_finished_runs(tb: Testbed, root: Path) -> None:
+    """ValueError if a finished run of `tb` under `root` learned from other demonstrations."""
+    from experiments.job import demo_fingerprint
+
+    if not tb.demo_path.exists():
+        return
+    now = demo_fingerprint(tb.demo_path)
+    for done in sorted((root / tb.name).glob("*/done.json")):
+        was = json.loads(done.read_text()).get("demos_fingerprint")
+        if was is not None and was != now:
+            raise ValueError(
+                f"{done.parent}: trained on other demonstrations than {tb.demos} holds now "
+                f"(fingerprint {was}, the file's {now}); move the testbed's finished runs away "
+                "or restore the demo file they learned from"
+            )
+
+
 def measure_random(tb: Testbed, root: Path, episodes: int = 10) -> dict[str, Any]:
     """Mean score of a uniformly random policy (cached in <root>/<testbed>/random.json)."""
     out = root / tb.name / "random.json"
@@ -261,6 +278,7 @@ def main(argv: list[str] | None = None) -> int:
         root = Path(args.root)
         for tb in tbs:
             ensure_demos(tb)
+            check_finished_runs(tb, root)
             rnd = measure_random(tb, root)
             print(f"[{tb.name}] {len(tb.presets)} presets x {len(tb.seeds)} seeds, budget "
                   f"{json.dumps(tb.overrides)}; random policy scores {rnd['mean']:.1f}",

@@ -292,3 +292,21 @@ def test_versus_demonstrator_curves_and_table_by_hand(tmp_path: Path) -> None:
     assert "beats the demonstrator's best episode" in row and "imitation below it" in row
     assert vd.describe_position(None, 5) == "not within the budget"
     assert vd.describe_position(3, 5) == "update 3 of pre-training"
+
+
+def test_finished_runs_on_other_demonstrations_are_refused(tmp_path: Path) -> None:
+    from synthetic import synthetic_episode, write_synthetic
+
+    from experiments.job import demo_fingerprint
+
+    demo = tmp_path / "demo.h5"
+    write_synthetic(demo, [synthetic_episode(5, seed=0, rewards=[1, 0, 0, 0, 0])])
+    tb = run.Testbed("fp", "t", "breakout", str(demo), [], ["dqfd"], [0])
+    done = tmp_path / "runs" / "fp" / "dqfd-s0" / "done.json"
+    done.parent.mkdir(parents=True)
+    done.write_text(json.dumps({"demos_fingerprint": demo_fingerprint(demo)}))
+    run.check_finished_runs(tb, tmp_path / "runs")  # the same demonstrations: fine
+    demo.unlink()  # re-recorded by a changed demonstrator: another score
+    write_synthetic(demo, [synthetic_episode(5, seed=0, rewards=[2, 0, 0, 0, 0])])
+    with pytest.raises(ValueError, match="trained on other demonstrations"):
+        run.check_finished_runs(tb, tmp_path / "runs")
