@@ -264,7 +264,7 @@ def _pong_for_people(env: Any, player: HumanPlayer) -> Policy:
         y, bx, by = int(ram[_scripted.PONG_PADDLE]), int(ram[PONG_BALL_X]), int(ram[PONG_BALL_Y])
         frame = int(info.get("frame", 0))
         if frame <= s["frame"]:
-            s.update(y=float(y), pot=float(y), prev=float(y), ball=None, edge=None)
+            s.update(y=float(y), pot=float(y), prev=float(y), ball=None, edge=None, seg=None)
         s["frame"] = frame
         phase = (ale.getEpisodeFrameNumber() + 1) % 2
         # the paddle after the last step's keys; the difference from what is seen corrects it
@@ -274,12 +274,22 @@ def _pong_for_people(env: Any, player: HumanPlayer) -> Policy:
         s.update(y=float(y), pot=float(np.clip(pot[0] + error, *_PG_POT)),
                  prev=float(np.clip(prev[0] + error, *_PG_POT)))  # fmt: skip
         last, s["ball"] = s["ball"], ((bx, by) if by else None)
+        if not by:
+            s["seg"] = None
         target, frames = float(_PG_IDLE_Y), None
         if by and last is not None:
             dx, dy = bx - last[0], by - last[1]
+            # the slope since the last bounce, as the scripted demonstrator fits it (the ball's
+            # y moves unevenly from step to step)
+            seg = s["seg"]
+            if seg is None or np.sign(dx) != seg[2] or (dy and seg[3] and np.sign(dy) != seg[3]):
+                seg = s["seg"] = [bx, by, np.sign(dx), np.sign(dy)]
+            seg[3] = seg[3] or np.sign(dy)
+            n = abs(bx - seg[0])
+            vy = (by - seg[1]) / n if n >= 4 else dy / max(abs(dx), 1)
             if 0 < dx and bx < _PG_HIT_X:
                 frames = _PG_HIT_X - bx
-                at_hit = _reflect(by + dy / dx * frames, *_PG_WALLS)
+                at_hit = _reflect(by + vy * frames, *_PG_WALLS)
                 if s["edge"] is None:  # a new approach: choose where to meet it
                     s["edge"] = int(player.rng.integers(2))
                 edges = _PG_EDGES if s["edge"] == 0 else (4, 11)
