@@ -64,7 +64,7 @@ class Config:
     eval_max_steps: int = 0  # step limit of each evaluation game; 0: the settings' limit
     # --- network ---------------------------------------------------------------------------
     dueling: bool = True  # dueling heads (value + advantage)
-    init: str = "torch"  # weight init: torch (its defaults) or he (N(0, 2/fan_in), zero biases)
+    init: str = "he"  # weight init: he (N(0, 2/fan_in), zero biases) or torch (its defaults)
     mlp_hidden: int = 128  # width of the vector-observation MLP
     mlp_layers: int = 2  # hidden layers of the vector-observation MLP
     channels_last: bool = True  # Atari network memory format (about 8% faster on CPU)

@@ -119,7 +119,7 @@ def build_network(
     dueling: bool = True,
     mlp_hidden: int = 128,
     mlp_layers: int = 2,
-    init: str = "torch",
+    init: str = "he",
 ) -> nn.Module:
     """The Q-network for observations of `obs_shape` (one stacked state, without batch)."""
     if len(obs_shape) == 3:

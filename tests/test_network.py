@@ -67,7 +67,7 @@ def test_he_init_draws_weights_at_two_over_fan_in_and_zero_biases():
             assert abs(m.weight.mean().item()) < 0.1 * math.sqrt(gain / fan_in)
             assert torch.count_nonzero(m.bias) == 0
     torch.manual_seed(0)
-    default = build_network((4, 84, 84), 18)  # torch's init: uniform within 1/sqrt(fan_in)
+    default = build_network((4, 84, 84), 18, init="torch")  # uniform within 1/sqrt(fan_in)
     conv = default.torso[0]
     assert conv.weight.abs().max() <= 1 / math.sqrt(conv.weight[0].numel())
     assert torch.count_nonzero(conv.bias) > 0

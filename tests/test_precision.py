@@ -72,7 +72,9 @@ def test_compute_copy_casts_weights_folds_the_input_scale_and_unfolds_gradients(
     mix = torch.randn(8, 6)  # a loss that reaches the advantage stream (sum_a Q does not)
     q32, q16 = master(x), cc.net(x)
     assert q16.dtype == torch.float32  # output layers in float32
-    torch.testing.assert_close(q16, q32, rtol=0.03, atol=0.01)
+    # bf16 keeps 8 significant bits: 3% of the outputs' range after five layers
+    scale = float(q32.abs().max())
+    torch.testing.assert_close(q16, q32, rtol=0.03, atol=0.03 * scale)
 
     # gradients: the copy's, exactly, in float32; the first layer's divided by 255
     (q16 * mix).sum().backward()
