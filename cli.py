@@ -214,6 +214,9 @@ def _print_inspection(
             "decompresses cannot be detected" + ("; frames not read (--quick)" if quick else "")
         )
     console.print(line, highlight=False)
+    from datasets.summary import digest_line
+
+    console.print(digest_line(summary, quick), highlight=False)
     if replays is not None:
         bad = [r for r in replays if r.ok is False]
         skipped = [r for r in replays if r.ok is None]

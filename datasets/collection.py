@@ -83,10 +83,11 @@ def merge(
 ) -> MergeResult:
     """Copy the kept episodes of `inputs` into `output` (created, or appended to).
 
-    Every input is validated and every input's settings must equal the first's (and the
-    output's, when it exists) before anything is written; otherwise ValueError (or
-    SettingsMismatchError) names the file and the fields, and no file changes. Episodes
-    keep their seed, source, times and meta; `rgb=False` drops the full-resolution screens.
+    Every input is validated, frames and digests included, and every input's settings must
+    equal the first's (and the output's, when it exists) before anything is written;
+    otherwise ValueError (or SettingsMismatchError) names the file and the fields, and no
+    file changes. Episodes keep their seed, source, times and meta; `rgb=False` drops the
+    full-resolution screens.
     `progress(done, total)` is called after each episode written.
     """
     if not inputs:
@@ -99,7 +100,7 @@ def merge(
     settings = None
     plan: list[tuple[Path, list[int], int]] = []
     for p in in_paths:
-        report = validate(p)
+        report = validate(p, frames=True)  # every chunk and digest: nothing damaged is copied
         if not report.ok:
             raise ValueError(f"{report.errors[0]} ({len(report.errors)} problems; not merging)")
         with DemoFile(p) as demos:

@@ -9,9 +9,11 @@ from typing import Any
 import numpy as np
 
 FORMAT = "dqfd-demos"
-FORMAT_VERSION = 2  # what the writer writes to a new file
-READABLE_VERSIONS = (1, 2)  # 1: no checksums, small columns contiguous; 2: every dataset
-# chunked with HDF5's Fletcher-32 checksum filter, which every HDF5 reader verifies on read
+FORMAT_VERSION = 3  # what the writer writes to a new file
+READABLE_VERSIONS = (1, 2, 3)  # 1: no checksums, small columns contiguous; 2: every dataset
+# chunked with HDF5's Fletcher-32 checksum filter, which every HDF5 reader verifies on read;
+# 3: and a CRC-32 of every dataset's decoded rows and of the attributes (datasets/digests.py),
+# which also covers the chunk index that Fletcher-32 does not
 EPISODE_PREFIX = "episode_"
 
 # Per-step datasets of an episode group and their dtypes. `observations` (and `rgb`) have
@@ -47,6 +49,11 @@ COMPRESSION_LEVEL = 1
 def has_checksums(version: int) -> bool:
     """Whether files of a format version carry a Fletcher-32 checksum on every chunk."""
     return version >= 2
+
+
+def has_digests(version: int) -> bool:
+    """Whether files of a format version carry content digests (datasets/digests.py)."""
+    return version >= 3
 
 
 def episode_name(index: int) -> str:

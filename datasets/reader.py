@@ -11,6 +11,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from datasets.digests import DATA_DIGEST, data_digest, mismatch, stored_digest
 from datasets.env import EnvSettings
 from datasets.format import (
     EPISODE_PREFIX,
@@ -19,6 +20,7 @@ from datasets.format import (
     STEP_FIELDS,
     Episode,
     has_checksums,
+    has_digests,
 )
 from datasets.locks import FileBusyError, ReaderLock
 
@@ -207,6 +209,11 @@ class DemoFile:
         return has_checksums(self.version)
 
     @property
+    def digests(self) -> bool:
+        """Whether every dataset and attribute set carries a CRC-32 digest (version 3)."""
+        return has_digests(self.version)
+
+    @property
     def num_transitions(self) -> int:
         return int(self.starts[-1])
 
@@ -220,16 +227,23 @@ class DemoFile:
         return self.h5[self.episodes[i].name]
 
     def load(self, i: int, rgb: bool = False) -> Episode:
-        """Read the i-th episode (position in `episodes`) fully into memory."""
+        """Read the i-th episode (position in `episodes`) fully into memory; in a version 3
+        file each dataset read must match its digest (DemoFileError naming it otherwise)."""
         info = self.episodes[i]
         g = self.group(i)
         names = [*STEP_FIELDS, "observations", *(["rgb"] if rgb and "rgb" in g else [])]
         data = {}
         for name in names:
             try:
-                data[name] = g[name][()]
+                d = g[name]
+                data[name] = d[()]
             except (KeyError, OSError, RuntimeError) as e:
                 raise DemoFileError(f"{self.path}: {info.name}: {name}: cannot be read: {e}") from e
+            if self.digests:
+                wrong = mismatch(stored_digest(d.attrs, DATA_DIGEST), data_digest(data[name]),
+                                 "contents")  # fmt: skip
+                if wrong:
+                    raise DemoFileError(f"{self.path}: {info.name}: {name}: {wrong}")
         cols, obs, screens = data, data["observations"], data.get("rgb")
         return Episode(
             observations=obs,

@@ -105,6 +105,7 @@ def summarize(demos: DemoFile, report: Report | None = None) -> dict[str, Any]:
         "format": demos.attrs.get("format"),
         "format_version": demos.version,
         "checksums": demos.checksums,
+        "digests": demos.digests,
         "created": demos.attrs.get("created"),
         "created_by": demos.attrs.get("created_by"),
         "ale_version": demos.attrs.get("ale_version"),
@@ -131,3 +132,18 @@ def summarize(demos: DemoFile, report: Report | None = None) -> dict[str, Any]:
 def json_settings(demos: DemoFile) -> dict[str, Any]:
     """The file's environment settings as a dict."""
     return json.loads(demos.settings.to_json())
+
+
+def digest_line(summary: dict[str, Any], quick: bool) -> str:
+    """`inspect`'s line on the content digests (format version 3) or on their absence."""
+    if summary["digests"]:
+        return "Digests: CRC-32 of the attributes and " + (
+            "the small columns compared; frames not read (--quick)"
+            if quick
+            else "of every dataset's rows compared (they cover the chunk index)"
+        )
+    return (
+        f"Digests: none (format version {summary['format_version']}): damage to the chunk "
+        "index (which rows a chunk holds) cannot be detected; merge into a new file for "
+        "version 3"
+    )

@@ -3,7 +3,8 @@
 `validate(path_or_demofile)` never stops at the first problem: each one becomes a `Problem`
 naming the file, the episode group and the field. The small per-step columns are always read
 (in a version 2 file HDF5 verifies each chunk's Fletcher-32 checksum as it reads it); frames
-stay on disk unless `frames=True` asks for every chunk to be read back.
+stay on disk unless `frames=True` asks for every chunk to be read back. In a version 3 file
+every attribute set and every dataset read is compared with its CRC-32 digest.
 """
 
 from __future__ import annotations
@@ -20,6 +21,14 @@ from typing import Any
 import h5py
 import numpy as np
 
+from datasets.digests import (
+    ATTRS_DIGEST,
+    DATA_DIGEST,
+    attrs_digest,
+    data_digest,
+    mismatch,
+    stored_digest,
+)
 from datasets.env import ATARI_ACTIONS, EnvSettings, log_reward, make_env
 from datasets.format import (
     ATARI_OBS_DTYPE,
@@ -174,6 +183,10 @@ class _Checker:
         self.frames = frames
         self.file = str(demos.path)
         self.settings = demos.settings
+        # Digest mismatches of the episode being checked: reported only if it has no other
+        # error (they are there for damage that no other check sees; an episode that fails one
+        # is invalid already, and its lines say what is wrong with it).
+        self.digest_problems: list[Problem] = []
 
     def add(self, episode: str | None, field: str, message: str, severity: str = "error") -> None:
         self.report.problems.append(Problem(self.file, episode, field, message, severity))
@@ -196,6 +209,39 @@ class _Checker:
                 )
             else:
                 self.add(None, name, "unexpected top-level object (ignored)", "warning")
+        if self.demos.digests:
+            self.attrs_digest(None, attrs)
+
+    def attrs_digest(self, name: str | None, attrs: h5py.AttributeManager) -> None:
+        """Compare an attribute set (the root's or an episode's) with its digest."""
+        try:
+            computed = attrs_digest(attrs)
+        except (OSError, RuntimeError, ValueError, TypeError) as e:
+            self.add(name, ATTRS_DIGEST, f"the attributes cannot be read: {e}")
+            return
+        wrong = mismatch(stored_digest(attrs, ATTRS_DIGEST), computed, "attributes")
+        if wrong:
+            self.digest_mismatch(name, ATTRS_DIGEST, wrong)
+
+    def digest_mismatch(self, name: str | None, key: str, message: str) -> None:
+        """A root digest problem now; an episode's once the episode is checked."""
+        problem = Problem(self.file, name, key, message)
+        if name is None:
+            self.report.problems.append(problem)
+        else:
+            self.digest_problems.append(problem)
+
+    def data_digest(self, name: str, key: str, d: h5py.Dataset, computed: int | None) -> None:
+        """Compare a dataset's rows (their CRC-32 `computed`, None when not read) with its
+        digest; a dataset not read is only checked for having one."""
+        if not self.demos.digests:
+            return
+        stored = stored_digest(d.attrs, DATA_DIGEST)
+        if computed is None and isinstance(stored, int):
+            return
+        wrong = mismatch(stored, computed or 0, "contents")
+        if wrong:
+            self.digest_mismatch(name, key, wrong)
 
     # --- one episode -----------------------------------------------------------------------
     def episode(self, name: str) -> None:
@@ -209,10 +255,14 @@ class _Checker:
             return
         if not name[len(EPISODE_PREFIX) :].isdigit():
             self.add(name, "group", f"name should be {EPISODE_PREFIX}<number>")
+        start = len(self.report.problems)
+        self.digest_problems = []
         settings = self.attributes(name, g)
         n, good = self.datasets(name, g, settings)
         if good:
             self.values(name, g, n, good)
+        if not any(p.severity == "error" for p in self.report.problems[start:]):
+            self.report.problems.extend(self.digest_problems)
 
     def attributes(self, name: str, g: h5py.Group) -> EnvSettings:
         """Check the episode's attributes; returns the settings its frames should follow."""
@@ -268,6 +318,8 @@ class _Checker:
                 meta = None
             if not isinstance(meta, dict):
                 self.add(name, "meta", "not a JSON object")
+        if self.demos.digests:
+            self.attrs_digest(name, a)
         return settings
 
     def datasets(self, name: str, g: h5py.Group, settings: EnvSettings) -> tuple[int, set[str]]:
@@ -349,9 +401,11 @@ class _Checker:
         if n < 1:
             self.add(name, "length", "an episode needs at least one step")
             good.clear()
-        if self.frames:
-            for key in frame_rows:
+        for key in frame_rows:
+            if self.frames:
                 self.read_frames(name, g, key)
+            else:
+                self.data_digest(name, key, g[key], None)
         return n, good
 
     def checksum(self, name: str, key: str, d: h5py.Dataset) -> None:
@@ -368,6 +422,7 @@ class _Checker:
         step = rows * FRAME_BLOCK_CHUNKS
         bad: list[tuple[int, str]] = []
         non_finite = None
+        crc = 0  # of the rows read so far, in order
         for start in range(0, d.shape[0], step):
             try:
                 blocks = [d[start : start + step]]
@@ -378,6 +433,9 @@ class _Checker:
                         blocks.append(d[a : a + rows])
                     except (OSError, RuntimeError, ValueError) as e:
                         bad.append((a, read_error(e)))
+            if not bad:
+                for block in blocks:
+                    crc = data_digest(block, crc)
             if non_finite is None and d.dtype.kind == "f":
                 for block in blocks:
                     if not np.all(np.isfinite(block)):
@@ -389,6 +447,8 @@ class _Checker:
             self.add(name, key, f"rows {a}..{a + rows - 1}{rest} cannot be read ({why})")
         if non_finite is not None:
             self.add(name, key, f"non-finite values in rows {non_finite}..")
+        if not bad:  # a chunk that cannot be read is reported already
+            self.data_digest(name, key, d, crc)
 
     def values(self, name: str, g: h5py.Group, n: int, good: set[str]) -> None:
         """Check the per-step values of the columns whose dtype and length are right."""
@@ -398,6 +458,8 @@ class _Checker:
                 cols[key] = self.columns[key][()]
             except (OSError, RuntimeError) as e:
                 self.add(name, key, f"cannot be read ({read_error(e)})")
+            else:
+                self.data_digest(name, key, self.columns[key], data_digest(cols[key]))
         if "actions" in cols:
             settings_json = str(_attr(g.attrs.get("settings", self.settings.to_json())))
             try:

@@ -15,6 +15,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from datasets.digests import ATTRS_DIGEST, DATA_DIGEST, attrs_digest, data_digest
 from datasets.env import EnvSettings, log_reward
 from datasets.format import (
     COLUMN_CHUNK_ROWS,
@@ -31,6 +32,7 @@ from datasets.format import (
     Episode,
     episode_name,
     has_checksums,
+    has_digests,
     now_iso,
 )
 from datasets.locks import WriterLock
@@ -46,8 +48,9 @@ class DemoWriter:
 
     Appending to a file with other settings raises SettingsMismatchError naming the fields;
     a file of another format raises the reader's DemoFileError. Nothing is written then.
-    Episodes appended to a file are written in that file's format version (a version 1 file
-    stays version 1, without checksums); `version` is the version of a new file.
+    Episodes appended to a file are written in that file's format version, so a file has one
+    layout (a version 1 file stays version 1, without checksums; a version 2 file stays
+    version 2, without digests); `version` is the version of a new file.
     """
 
     def __init__(
@@ -87,6 +90,8 @@ class DemoWriter:
                 f.attrs["created"] = now_iso()
                 for key, value in tool_versions(settings).items():
                     f.attrs[key] = value
+                if has_digests(version):
+                    f.attrs[ATTRS_DIGEST] = attrs_digest(f.attrs)
             self.next_index = 0
             self.version = version
 
@@ -163,13 +168,15 @@ def settings_json(settings: EnvSettings, version: int) -> str:
 
 def _write_group(g: h5py.Group, ep: Episode, settings: EnvSettings, version: int) -> None:
     """The datasets and attributes of one episode. From format version 2 every dataset is
-    chunked with the Fletcher-32 checksum filter; in version 1 the small columns are
-    contiguous and nothing has a checksum."""
+    chunked with the Fletcher-32 checksum filter (in version 1 the small columns are
+    contiguous and nothing has a checksum); from version 3 each dataset and the group's
+    attributes carry a CRC-32 digest."""
     checksums = has_checksums(version)
+    digests = has_digests(version)
 
     def put(name: str, data: np.ndarray, rows: int, compress: bool) -> None:
         chunked = compress or checksums
-        g.create_dataset(
+        d = g.create_dataset(
             name,
             data=data,
             chunks=(min(rows, len(data)), *data.shape[1:]) if chunked else None,
@@ -177,6 +184,8 @@ def _write_group(g: h5py.Group, ep: Episode, settings: EnvSettings, version: int
             compression_opts=COMPRESSION_LEVEL if compress else None,
             fletcher32=checksums,
         )
+        if digests:
+            d.attrs[DATA_DIGEST] = data_digest(data)
 
     obs_dtype = np.uint8 if settings.kind == "atari" else np.float32
     obs = np.ascontiguousarray(ep.observations, dtype=obs_dtype)
@@ -203,3 +212,5 @@ def _write_group(g: h5py.Group, ep: Episode, settings: EnvSettings, version: int
     g.attrs["length"] = ep.length
     g.attrs["end_reason"] = ep.end_reason
     g.attrs["meta"] = json.dumps(ep.meta, sort_keys=True)
+    if digests:
+        g.attrs[ATTRS_DIGEST] = attrs_digest(g.attrs)

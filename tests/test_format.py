@@ -54,7 +54,7 @@ def test_round_trip_of_every_field(tmp_path: Path) -> None:
     ep.speed = 0.5
     path = write_synthetic(tmp_path / "d.h5", [ep])
     with DemoFile(path) as demos:
-        assert demos.attrs["format"] == FORMAT and int(demos.attrs["format_version"]) == 2
+        assert demos.attrs["format"] == FORMAT and int(demos.attrs["format_version"]) == 3
         for key in ("created", "created_by", "ale_version", "gymnasium_version", "opencv_version"):
             assert demos.attrs[key]
         assert demos.attrs["rom_md5"] == hashlib.md5(ale_rom("breakout")).hexdigest()

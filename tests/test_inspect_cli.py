@@ -13,6 +13,7 @@ import pytest
 from click.testing import CliRunner
 from conftest import SAMPLE
 from synthetic import synthetic_episode, write_synthetic
+from test_integrity import reseal
 
 from cli import main
 from datasets.env import ATARI_ACTIONS, make_env, settings_for
@@ -65,7 +66,8 @@ def test_json_numbers_match_the_data(synthetic: Path) -> None:
     assert [r["source"] for r in doc["episodes"]] == ["policy:a", "human-keyboard", "policy:a"]
     assert [r["end_reason"] for r in doc["episodes"]] == ["game_over", "player", "time_limit"]
     assert [r["valid"] for r in doc["episodes"]] == [True, True, True]
-    assert doc["game"] == "Breakout" and doc["format_version"] == 2 and doc["checksums"] is True
+    assert doc["game"] == "Breakout" and doc["format_version"] == 3 and doc["checksums"] is True
+    assert doc["digests"] is True
     t = doc["totals"]
     assert (t["episodes"], t["valid_episodes"], t["steps"], t["score"]) == (3, 3, 67, 48.0)
     assert t["sources"] == {"policy:a": 2, "human-keyboard": 1}
@@ -120,6 +122,7 @@ def test_replay_option(real: Path, tmp_path: Path) -> None:
         f["episode_1/rewards"][6] = 7.0
         f["episode_1/log_rewards"][6] = np.log1p(7.0)  # a consistent forgery: valid, yet false
         f["episode_1"].attrs["score"] = float(f["episode_1/rewards"][()].sum(dtype=np.float64))
+    reseal(bad)  # and its digests written anew
     before = hashlib.sha256(bad.read_bytes()).hexdigest()
     code, out, _ = inspect(str(bad), "--replay")
     assert code == 1

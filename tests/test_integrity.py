@@ -46,6 +46,20 @@ def damage(path: Path, dataset: str, chunk: int, edit: Callable[[bytearray, int,
     path.write_bytes(bytes(data))
 
 
+def reseal(path: Path) -> Path:
+    """Write the digests of a version 3 file anew after a test edited it on purpose (a forgery
+    consistent enough to pass every check but the replay)."""
+    from datasets.digests import ATTRS_DIGEST, DATA_DIGEST, attrs_digest, data_digest
+
+    with h5py.File(path, "r+") as f:
+        for g in f.values():
+            for d in g.values():
+                d.attrs[DATA_DIGEST] = data_digest(d[()])
+            g.attrs[ATTRS_DIGEST] = attrs_digest(g.attrs)
+        f.attrs[ATTRS_DIGEST] = attrs_digest(f.attrs)
+    return path
+
+
 def flip_bit(data: bytearray, offset: int, size: int) -> None:
     data[offset] ^= 1  # action 0 of the episode changes by one: still a valid action
 
@@ -183,7 +197,8 @@ def test_replay_compares_lives(real: Path, tmp_path: Path) -> None:
     with h5py.File(path, "a") as f:
         assert f["episode_1/lives"][12] == 5
         f["episode_1/lives"][12] = 4  # well formed, but not what the game said
-    assert validate(path, frames=True).ok
+    assert not validate(path).ok  # the digest of lives differs
+    assert validate(reseal(path), frames=True).ok
     r = replay_check(path)[1]
     assert (r.ok, r.step, r.field, r.index) == (False, 12, "lives", 12)
     code, out, _ = inspect(str(path), "--replay")
@@ -215,6 +230,7 @@ def test_version_differences_warn_one_line_each(copy: Path, tmp_path: Path) -> N
         f.attrs["ale_version"] = "0.9.0"
         f.attrs["opencv_version"] = "4.0.0"
         f.attrs["rom_md5"] = "0" * 32
+    reseal(copy)  # as a file written by those versions would be
     expected = [
         f"Warning: {copy}: written with ale-py 0.9.0, running ale-py {now['ale_version']}; "
         "replays may differ",
