@@ -1,10 +1,15 @@
-"""Who may write a demo file, and when a reader may look: POSIX record locks on `<file>.lock`.
+"""Who may write a demo file, and when a reader may look: POSIX record locks on a lock file
+beside it, `.<file>.dqfd-lock` (`demos.h5` -> `.demos.h5.dqfd-lock`).
 
-A writer (`DemoWriter`) holds an exclusive lock on byte 0 of the lock file from opening to
-`close()`, so a second process that tries to record into the same file is refused at once, and
-the lock file holds its pid for the message. While it writes an episode it also holds byte 1
-exclusively; a reader (`DemoFile`) holds byte 1 shared while it is open, so it waits for the
-episode being written to be finished, and a writer waits (a bounded time) for open readers.
+A writer (`DemoWriter`, and every importer and `merge` through it or `WriterLock`) holds an
+exclusive lock on byte 0 of the lock file from before it looks at the demo file (so before it
+creates one) to `close()`, so a second process that tries to write to the same file, existing
+or not yet, is refused at once, and the lock file holds its pid for the message. A lock file
+starts with LOCK_MAGIC: a file at that name that does not is someone else's, and a writer
+refuses to touch it (LockCollisionError) rather than overwrite it. While it writes an
+episode it also holds byte 1 exclusively; a reader (`DemoFile`) holds byte 1 shared while it
+is open, so it waits for the episode being written to be finished, and a writer waits (a
+bounded time) for open readers.
 Locks are per process: writers and readers in one process never wait for each other, and the
 kernel drops every lock of a process that dies, so a crash leaves no stale lock (the lock file
 itself is removed by the last writer that closes cleanly). Where `fcntl` is missing
@@ -31,14 +36,53 @@ WRITE_WAIT_S = 30.0  # how long a writer waits for readers before it writes anyw
 POLL_S = 0.05
 
 
+LOCK_MAGIC = b"dqfd-lock\n"  # the first line of every lock file; the writer's pid follows
+
+
 class FileBusyError(ValueError):
     """Another process is writing to the demo file."""
 
 
+class LockCollisionError(FileBusyError):
+    """Something that is not a dqfd lock file is where the demo file's lock file goes."""
+
+
 def lock_path(path: str | os.PathLike) -> Path:
-    """The lock file of a demo file: `demos.h5` -> `demos.h5.lock`."""
+    """The lock file of a demo file: `demos.h5` -> `.demos.h5.dqfd-lock` (hidden, and a name
+    no demo file of this tool has)."""
     p = Path(path)
-    return p.with_name(p.name + ".lock")
+    return p.with_name(f".{p.name}.dqfd-lock")
+
+
+def _ours(fd: int) -> bool:
+    """Whether an open file is a lock file of this tool (or still empty: one being created)."""
+    head = os.pread(fd, len(LOCK_MAGIC), 0)
+    return head == b"" or head == LOCK_MAGIC
+
+
+def foreign_lock(path: str | os.PathLike) -> str | None:
+    """Why the lock file of demo file `path` cannot be used (its name is taken by something
+    that is not a dqfd lock file), in words that leave `path` out; or None."""
+    lp = lock_path(path)
+    try:
+        fd = os.open(lp, os.O_RDONLY)
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    except IsADirectoryError:
+        return _collision_reason(lp)
+    except OSError:
+        return None  # cannot be read: no lock is taken there (see WriterLock)
+    try:
+        return None if _ours(fd) else _collision_reason(lp)
+    finally:
+        os.close(fd)
+
+
+def _collision_reason(lp: Path) -> str:
+    return (
+        f"{lp} is where its lock file goes, and it is not one (a file of yours?); move it "
+        "away, or write to another file"
+    )
 
 
 class _Entry:
@@ -84,7 +128,7 @@ def _open(path: Path, create: bool) -> _Entry | None:
         flags = os.O_RDWR | (os.O_CREAT if create else 0)
         try:
             fd, writable = os.open(path, flags, 0o644), True
-        except FileNotFoundError:
+        except (FileNotFoundError, NotADirectoryError):
             return None
         except PermissionError:
             if create:
@@ -93,6 +137,15 @@ def _open(path: Path, create: bool) -> _Entry | None:
                 fd, writable = os.open(path, os.O_RDONLY), False
             except OSError:
                 return None
+        except IsADirectoryError:
+            raise _Foreign from None
+        try:
+            ours = _ours(fd)
+        except OSError:
+            ours = False
+        if not ours:
+            os.close(fd)
+            raise _Foreign
         # A writer that closed may have unlinked the file between our open and now: use the
         # lock file that is at the path.
         try:
@@ -105,6 +158,10 @@ def _open(path: Path, create: bool) -> _Entry | None:
         os.close(fd)
         if not create:
             return None
+
+
+class _Foreign(Exception):
+    """The lock file's name is taken by something that is not a dqfd lock file."""
 
 
 def _release(entry: _Entry) -> None:
@@ -135,7 +192,10 @@ def holder(path: str | os.PathLike) -> int | None:
         return None
     lp = lock_path(path)
     with _mutex:
-        entry = _open(lp, create=False)
+        try:
+            entry = _open(lp, create=False)
+        except _Foreign:
+            return None  # not a lock: nobody holds one
         if entry is None or entry.sessions:  # no lock file, or the writer is this process
             return None
         entry.users += 1
@@ -151,7 +211,7 @@ def holder(path: str | os.PathLike) -> int | None:
 
 def _pid(lp: Path) -> int:
     try:
-        return int(lp.read_text().split()[0])
+        return int(lp.read_bytes()[len(LOCK_MAGIC) :].split()[0])
     except (OSError, ValueError, IndexError):
         return -1
 
@@ -168,7 +228,10 @@ class WriterLock:
         lp = lock_path(self.path)
         with _mutex:
             for _ in range(10):
-                entry = _open(lp, create=True)
+                try:
+                    entry = _open(lp, create=True)
+                except _Foreign:
+                    raise LockCollisionError(f"{self.path}: {_collision_reason(lp)}") from None
                 if entry is None or not entry.writable:
                     return  # cannot lock here; the writer goes on without
                 if entry.sessions:  # this process writes to the file already
@@ -182,8 +245,8 @@ class WriterLock:
                         "to finish or write to another file"
                     )
                 if _at_path(entry):
-                    os.ftruncate(entry.fd, 0)
-                    os.pwrite(entry.fd, f"{os.getpid()}\n".encode(), 0)
+                    os.ftruncate(entry.fd, 0)  # ours (checked on open), and we hold it
+                    os.pwrite(entry.fd, LOCK_MAGIC + f"{os.getpid()}\n".encode(), 0)
                     break
                 # the previous writer removed this lock file after we opened it: try again
                 _lock(entry.fd, SESSION, fcntl.LOCK_UN, 0.0)
@@ -248,7 +311,10 @@ class ReaderLock:
             return
         lp = lock_path(self.path)
         with _mutex:
-            entry = _open(lp, create=False)
+            try:
+                entry = _open(lp, create=False)
+            except _Foreign:
+                return  # not a lock file: no writer of this tool to wait for
             if entry is None:
                 return
             entry.users += 1

@@ -8,7 +8,7 @@ import stat
 from pathlib import Path
 
 from datasets.env import EnvSettings
-from datasets.locks import holder
+from datasets.locks import foreign_lock, holder
 
 WRITE_BITS = stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH
 
@@ -28,6 +28,12 @@ def check_output(path: str | os.PathLike, settings: EnvSettings) -> str | None:
     p = Path(path)
     if p.is_dir():
         return "is a folder, not a demo file"
+    foreign = foreign_lock(p)
+    if foreign is not None:
+        return foreign
+    pid = holder(p)  # also while another process is creating it
+    if pid is not None:
+        return f"{'pid ' + str(pid) if pid > 0 else 'another process'} is recording into it"
     if not p.exists():
         parent = p.parent
         while not parent.exists():
@@ -39,9 +45,6 @@ def check_output(path: str | os.PathLike, settings: EnvSettings) -> str | None:
         return None
     if not _writable(p):
         return "the file is read-only, so nothing could be saved to it"
-    pid = holder(p)
-    if pid is not None:
-        return f"{'pid ' + str(pid) if pid > 0 else 'another process'} is recording into it"
     report = validate(p, frames=True)
     if not report.ok:
         first = report.errors[0]

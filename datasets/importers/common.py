@@ -29,6 +29,7 @@ import numpy as np
 from datasets.env import ATARI_ACTIONS, FRAMES_PER_SECOND, EnvSettings, resolve_game, settings_for
 from datasets.format import Episode
 from datasets.frames import pool_and_resize, rgb_to_grey
+from datasets.locks import WriterLock
 from datasets.writer import DemoWriter
 
 UNKNOWN_SEED = -1  # stored as the seed of every imported episode: it was never played by us
@@ -259,10 +260,14 @@ def write_atomically(
     Returns the indices the new episodes got."""
     out = Path(out)
     tmp = out.with_name(f".{out.name}.importing-{os.getpid()}")
-    # Refuses other settings, a damaged file or one another process writes to, before any
-    # work; holds the file's lock until the new version is in place.
-    guard = DemoWriter(out, settings) if out.exists() else None
+    # The output's lock first, whether or not it exists yet (FileBusyError while another
+    # process writes to it), held until the new version is in place; then, for an existing
+    # file, refuse other settings or a damaged file before any work.
+    out.parent.mkdir(parents=True, exist_ok=True)
+    lock = WriterLock(out)
+    guard = None
     try:
+        guard = DemoWriter(out, settings) if out.exists() else None
         if out.exists():
             shutil.copyfile(out, tmp)
         with DemoWriter(tmp, settings) as writer:
@@ -280,6 +285,7 @@ def write_atomically(
         tmp.unlink(missing_ok=True)
         if guard is not None:
             guard.close()
+        lock.close()
 
 
 def _check_valid(tmp: Path, out: Path, indices: list[int]) -> None:
