@@ -2,34 +2,39 @@
 
 `make_human(game, skill, env, seed)` returns a policy `(obs, info) -> action` for Pong,
 Freeway or Breakout. Every step the scripted demonstrator (recorder/scripted.py) decides
-what the perfect player would press on the screen as the person perceives it; the person
-then presses that decision late, holds keys, misjudges, and looks away:
+what the perfect player would press on the screen as the person perceives it (late and
+misjudged); the person presses it, holds keys for at least a tap, and looks away at times:
 
-- **Reaction time.** The key pressed at step t is the decision made on the screen of step
-  t - d. d is drawn per decision (each key change) from a lognormal reaction time: median
-  `rt_median_s`, shape `rt_sigma`, in steps of 1/15 s (frame skip 4 at 60 frames/s = 66.7 ms
-  a step). Simple visual reaction time is about 200-250 ms; choosing between responses
-  takes longer, RT = a + b log2(N) (Hick 1952, Hyman 1953), and these games ask for one of
-  two directions (N = 2, one bit) against a slope of ~50-150 ms/bit that practice and a
-  compatible stimulus-response mapping flatten. Average: median 270 ms (4 steps). The
-  distribution is right-skewed as measured RTs are (lognormal / ex-Gaussian fits; Luce 1986).
-  Decisions are delayed, not the screen: the demonstrator is still run on every step's
-  screen, so its trackers (ball velocity from consecutive steps, Pong's paddle momentum
-  estimate, its new-episode check on `info["frame"]`) see one step after another; for a
-  fixed d this is the same as running it on the screen of d steps ago, and a d that changes
-  between decisions never shows it a repeated or skipped screen.
+- **Reaction time.** The person sees the ball as it was d steps ago, carried forward along
+  the motion it had then (off the walls): predictable motion is anticipated, as people do,
+  but a bounce off a brick or a paddle is seen only d steps late. The own paddle (or the
+  chicken) is known as it is now, from the keys pressed. d is drawn per decision (each key
+  change) from a lognormal reaction time: median `rt_median_s`, shape `rt_sigma`, in steps
+  of 1/15 s (frame skip 4 at 60 frames/s = 66.7 ms a step). Simple visual reaction time is
+  about 200-250 ms; choosing between responses takes longer, RT = a + b log2(N) (Hick 1952,
+  Hyman 1953), and these games ask for one of two directions (N = 2, one bit) against a
+  slope of ~50-150 ms/bit that practice and a compatible stimulus-response mapping flatten.
+  Average: median 220 ms (mean 227 ms, 3.4 steps); novice 280 ms, expert 190 ms. The
+  distribution is right-skewed as measured RTs are (lognormal / ex-Gaussian fits; Luce
+  1986). The demonstrator is run on every step's (perceived) screen, so its trackers (ball
+  velocity from consecutive steps, its new-episode check on `info["frame"]`) see one step
+  after another; delaying its decisions instead, or feeding it whole RAM snapshots from d
+  steps ago, was measured: it lost nearly every Pong point and Freeway fell to ~20. Freeway's cars
+  move at fixed speeds, so carrying them forward is exact: there the delay costs nothing
+  beyond the misjudgement below.
 - **Keys held.** Once the pressed key changes (a release included) it is kept for at least a
   drawn hold: lognormal, median `hold_median_s`, never under 2 steps (133 ms). A deliberate
   key tap lasts ~100 ms or more (dwell times in keystroke studies are ~80-130 ms, e.g.
   Killourhy & Maxion 2009); only the episode's last run can be shorter (cut by its end).
 - **Misjudgement that grows with the horizon.** Positions the demonstrator reads are seen
   with noise, so what it extrapolates from them is off by more the further ahead it looks:
-  Breakout's ball x and y get Gaussian noise (sd `noise` x the game's scale, in RAM units)
-  every step, and its landing point comes from one step's motion, so its error is about
-  sd x sqrt(2) x (steps until the ball lands) (+ sd); Pong's ball y gets the same, and the
+  Breakout's ball x and y get Gaussian noise every step (sd = the game's `Game.noise` x the
+  skill's `noise`, in RAM units: 0.3 at average), and its landing point comes from one
+  step's motion, so its error is about sd x sqrt(2) x (steps until the ball lands) (+ sd);
+  Pong's ball gets the same (sd 1), and the
   slope it fits since the last bounce makes the error at the paddle grow with the distance
   left to fly; Freeway's cars are seen at a distance from the chicken's column that is off
-  by a fraction e (drawn per car pass, sd `noise` x 0.1), an error in time-to-contact that
+  by a fraction e (drawn per car pass, sd 0.01 at average), an error in time-to-contact that
   is proportional to it (Weber-like, as time-to-contact judgements are; Tresilian 1999).
   Noise on what is perceived, rather than on a predicted target, keeps the demonstrators
   untouched and makes near things (the ball at the paddle) seen better than far ones.
@@ -45,13 +50,28 @@ then presses that decision late, holds keys, misjudges, and looks away:
 - **Skill.** `novice`, `average` (default) and `expert` scale reaction time, noise and lapses.
   `average` is calibrated so that the mean score over 12 games (seeds 0-11) sits near the
   human tester's score of Mnih et al. 2015 (Nature DQN), Extended Data Table 2: Pong 9.3,
-  Breakout 31.8, Freeway 29.6. The parameters that set the score (noise, lapses, reaction
-  time within the band above) were tuned against those; the reaction time and holds are
-  the measured human values.
+  Breakout 31.8, Freeway 29.6 (as reported there for the human tester). The parameters that
+  set the score (each game's noise scale, the lapse rate, the reaction time within the band
+  above) were tuned against those; the holds are the measured human values.
 
 Measured (`python benchmarks/human_scores.py`, 12 games, seeds 0-11, recorder seed 0):
 
-CALIBRATION_TABLE
+    game      skill    games  mean   worst  best   human tester
+    breakout  average  12     23.4   4      44     31.8
+    freeway   average  12     27.9   24     31     29.6
+    pong      average  12     -13.2  -18    -9     9.3    (not reached: see below)
+    breakout  novice   6      15.8   4      36
+    breakout  expert   6      36.0   20     43
+    freeway   novice   6      25.0   23     28
+    freeway   expert   6      30.2   27     32
+    pong      novice   6      -16.2  -19    -12
+    pong      expert   6      -16.0  -18    -12
+
+Pong is not calibrated. The scripted Pong demonstrator plans one-step moves exactly, and
+with taps of at least 2 steps (a tap moves the paddle's controller 46 units; the paddle's
+reach is 19) it loses every point, so Pong has its own tap planner here (`_pong_for_people`);
+it still loses (-13 at average, and expert is no better than novice). At 15 steps/s a
+two-step tap (133 ms) is coarser than a person's ~100 ms tap at the emulator's 60 frames/s.
 """
 
 from __future__ import annotations
