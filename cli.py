@@ -342,7 +342,12 @@ def inspect(
         }
         click.echo(json.dumps(doc, indent=2))
     else:
-        _print_inspection(summary, report, replays, _console(highlight=False), quick)
+        from rich.markup import escape
+
+        from datasets.summary import for_display
+
+        shown = for_display(summary, escape)  # the file's text: no terminal escapes, no markup
+        _print_inspection(shown, report, replays, _console(highlight=False), quick)
         for key, value in outputs.items():
             where = (
                 value if isinstance(value, str) else f"{value['path']} ({value['frames']} frames)"

@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from functools import lru_cache
 
 from datasets.env import EnvSettings
+from datasets.text import escape_controls
 
 # Root attribute -> the package it records, as a warning names it.
 VERSION_ATTRS: dict[str, str] = {
@@ -69,9 +70,10 @@ def tool_versions(settings: EnvSettings | None = None) -> dict[str, str]:
 
 def version_warnings(path: str, attrs: Mapping[str, str], settings: EnvSettings) -> list[str]:
     """One line per package whose recorded version differs from the running one (and for a
-    different ROM). Attributes a file does not have (older files) are not compared."""
+    different ROM). Attributes a file does not have (older files) are not compared. Control
+    characters in the file's text are escaped."""
     running = tool_versions(settings)
-    out = []
+    out: list[str] = []
     for key, package in VERSION_ATTRS.items():
         stored = attrs.get(key)
         if stored and stored != "unknown" and running[key] != stored:
@@ -85,4 +87,4 @@ def version_warnings(path: str, attrs: Mapping[str, str], settings: EnvSettings)
             f"{path}: written with the {settings.game} ROM of MD5 {stored_rom}, the installed "
             f"ROM's MD5 is {running[ROM_ATTR]}; replays may differ"
         )
-    return out
+    return [escape_controls(line) for line in out]  # the stored values are the file's text

@@ -23,10 +23,15 @@ from datasets.format import (
     has_digests,
 )
 from datasets.locks import FileBusyError, ReaderLock
+from datasets.text import escape_controls
 
 
 class DemoFileError(Exception):
-    """A demo file that cannot be read; the message names the file and what is wrong."""
+    """A demo file that cannot be read; the message names the file and what is wrong (with
+    the control characters of any text from the file escaped)."""
+
+    def __str__(self) -> str:
+        return escape_controls(super().__str__())
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ import numpy as np
 
 from datasets.env import make_env
 from datasets.reader import DemoFile
+from datasets.text import escape_controls
 from datasets.validate import read_error
 
 BLOCK_ROWS = 512  # observation rows read from the file at a time
@@ -45,6 +46,9 @@ class ReplayResult:
     detail: str = ""
 
     def __str__(self) -> str:
+        return escape_controls(self._text())
+
+    def _text(self) -> str:
         if self.ok:
             return f"{self.episode}: replay matches ({self.steps} steps)"
         if self.ok is None:

@@ -10,11 +10,13 @@ from __future__ import annotations
 import json
 import math
 from collections import Counter
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from datasets.reader import DemoFile, EpisodeInfo
+from datasets.text import escape_controls
 from datasets.validate import Report
 
 
@@ -147,3 +149,17 @@ def digest_line(summary: dict[str, Any], quick: bool) -> str:
         "index (which rows a chunk holds) cannot be detected; merge into a new file for "
         "version 3"
     )
+
+
+def for_display(value: Any, markup: Callable[[str], str] | None = None) -> Any:
+    """A summary (or any part of it) with every string's control characters escaped, then
+    passed through `markup` (e.g. `rich.markup.escape`, so that text from the file cannot be
+    read as markup), for showing on a terminal; `--json` needs neither (JSON escapes them)."""
+    if isinstance(value, str):
+        text = escape_controls(value)
+        return markup(text) if markup is not None else text
+    if isinstance(value, dict):
+        return {k: for_display(v, markup) for k, v in value.items()}
+    if isinstance(value, list):
+        return [for_display(v, markup) for v in value]
+    return value

@@ -41,6 +41,7 @@ from datasets.format import (
     VECTOR_OBS_DTYPE,
 )
 from datasets.reader import DemoFile, DemoFileError
+from datasets.text import escape_controls
 
 # Attributes every episode group must carry, and those the writer adds that a reader can do
 # without (a missing one is a warning).
@@ -67,7 +68,7 @@ class Problem:
     def __str__(self) -> str:
         where = [self.file, *([self.episode] if self.episode else []), self.field]
         tag = "" if self.severity == "error" else f"{self.severity}: "
-        return f"{': '.join(where)}: {tag}{self.message}"
+        return escape_controls(f"{': '.join(where)}: {tag}{self.message}")
 
 
 @dataclass

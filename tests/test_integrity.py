@@ -52,7 +52,9 @@ def reseal(path: Path) -> Path:
     from datasets.digests import ATTRS_DIGEST, DATA_DIGEST, attrs_digest, data_digest
 
     with h5py.File(path, "r+") as f:
-        for g in f.values():
+        for name, g in f.items():
+            if not name.startswith("episode_"):
+                continue
             for d in g.values():
                 d.attrs[DATA_DIGEST] = data_digest(d[()])
             g.attrs[ATTRS_DIGEST] = attrs_digest(g.attrs)
