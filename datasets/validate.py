@@ -213,7 +213,7 @@ class _Checker:
         if self.demos.digests:
             self.attrs_digest(None, attrs)
 
-    def attrs_digest(self, name: str | None, attrs: h5py.AttributeManager) -> None:
+    def attrs_digest(self, name: str | None, attrs: Any) -> None:
         """Compare an attribute set (the root's or an episode's) with its digest."""
         try:
             computed = attrs_digest(attrs)
@@ -267,7 +267,10 @@ class _Checker:
 
     def attributes(self, name: str, g: h5py.Group) -> EnvSettings:
         """Check the episode's attributes; returns the settings its frames should follow."""
-        a = g.attrs
+        try:
+            a: Any = dict(g.attrs.items())  # each read once (h5py reads one at a time)
+        except (OSError, RuntimeError, ValueError, TypeError):
+            a = g.attrs  # one cannot be read: the checks below name it
         for key in REQUIRED_ATTRS:
             if key not in a:
                 self.add(name, key, "attribute missing")
