@@ -1,12 +1,14 @@
 """Loading a demo file of 75,000 Atari transitions into the replay buffer: seconds, transitions/s;
-and what the Fletcher-32 checksums of format version 2 cost when reading and verifying it.
+and what the Fletcher-32 checksums of format version 2 and the CRC-32 digests of version 3 cost
+when reading and verifying it.
 
     .venv/bin/python benchmarks/bench_load.py [--transitions 75000] [--rounds 3]
 
 The file is made once (cached in $XDG_CACHE_HOME/dqfd-bench or ~/.cache/dqfd-bench) from the
 real Breakout frames of data/sample_demos.h5, its episodes written again and again through
-`DemoWriter` until the count is reached (the last one cut short), twice: as format version 2
-(checksums) and as version 1 (none), the same episodes. Timed, as the trainer does it
+`DemoWriter` until the count is reached (the last one cut short), three times: as format
+version 3 (checksums and digests), 2 (checksums) and 1 (none), the same episodes. Timed on the
+version 3 file, as the trainer does it
 (`dqfd.train.load_demos` then `PrioritizedReplay.add_demos`):
 
   read       every episode read into memory (h5py, gzip-decompressed)
@@ -16,7 +18,8 @@ real Breakout frames of data/sample_demos.h5, its episodes written again and aga
 The baseline, measured in the same run: h5py reading every episode's observations dataset
 into numpy, nothing else (the decompression floor any loader pays). Then, on both files:
 `dqfd inspect`'s validation reading every chunk (the default) and with --quick (no frames),
-and the trainer's read, each as a ratio of version 2 (checksums) to version 1 (none).
+and the trainer's read, each as ratios of version 2 (checksums) to version 1 (none) and of
+version 3 (digests too) to version 2.
 """
 
 from __future__ import annotations
@@ -63,7 +66,7 @@ def cut(ep, n: int):  # noqa: ANN001, ANN201 - an Episode in, an Episode out
     )
 
 
-def make_file(path: Path, transitions: int, version: int = 2) -> Path:
+def make_file(path: Path, transitions: int, version: int = 3) -> Path:
     """Write `transitions` steps of the sample's episodes (repeated) into `path` once, as
     format `version`."""
     if path.exists():
@@ -153,8 +156,11 @@ def main(argv: list[str] | None = None) -> int:
     if not SAMPLE.exists():
         print(f"Error: {SAMPLE}: the bundled sample is missing", file=sys.stderr)
         return 1
-    path = make_file(cache_dir() / f"breakout_{args.transitions}_fmt2.h5", args.transitions)
-    plain = make_file(cache_dir() / f"breakout_{args.transitions}_fmt1.h5", args.transitions, 1)
+    files = {
+        v: make_file(cache_dir() / f"breakout_{args.transitions}_fmt{v}.h5", args.transitions, v)
+        for v in (3, 2, 1)
+    }
+    path = files[3]
     size = path.stat().st_size
     print(f"machine: {describe()}")
     print(
@@ -180,13 +186,14 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(f"headline: {n:,} demo transitions into the buffer in {total:.2f} s "
           f"({n / total:,.0f} transitions/s) = {total / f_:.2f}x the h5py floor")  # fmt: skip
-    checksum_cost(path, plain, args.rounds)
+    version_cost(files, args.rounds)
     return 0
 
 
-def checksum_cost(v2: Path, v1: Path, rounds: int) -> None:
-    """Reading and verifying the same episodes with (version 2) and without checksums (1),
-    alternating the files so both see the same machine load."""
+def version_cost(files: dict[int, Path], rounds: int) -> None:
+    """Reading and verifying the same episodes as format version 1 (no checksums), 2
+    (Fletcher-32) and 3 (and CRC-32 digests), alternating the files so all see the same
+    machine load."""
     timers = {
         "validate, every chunk (dqfd inspect)": lambda p: time_validate(p, True),
         "validate, no frames (dqfd inspect --quick)": lambda p: time_validate(p, False),
@@ -195,25 +202,28 @@ def checksum_cost(v2: Path, v1: Path, rounds: int) -> None:
     times: dict[tuple[str, int], list[float]] = {}
     for r in range(rounds):
         for name, timer in timers.items():
-            for version, p in ((2, v2), (1, v1)):
+            for version, p in files.items():
                 times.setdefault((name, version), []).append(timer(p))
-        print(f"  checksum round {r + 1}/{rounds} done", file=sys.stderr)
+        print(f"  version round {r + 1}/{rounds} done", file=sys.stderr)
+    mb = {v: p.stat().st_size / 1e6 for v, p in files.items()}
     print()
-    print(f"Format version 2 (Fletcher-32 on every chunk) against version 1 (none), the same "
-          f"episodes: {v2.stat().st_size / 1e6:.1f} MB against {v1.stat().st_size / 1e6:.1f} MB; "
-          f"median of {rounds}")  # fmt: skip
+    print(f"Format versions 1 (no checksums), 2 (Fletcher-32 on every chunk) and 3 (and a CRC-32 "
+          f"of every dataset and attribute set), the same episodes: {mb[1]:.1f}, {mb[2]:.1f} and "
+          f"{mb[3]:.1f} MB; median of {rounds}")  # fmt: skip
     print()
-    print("| step | version 1, s | version 2, s | version 2 / version 1 |")
-    print("|---|---:|---:|---:|")
-    ratios = []
+    print("| step | version 1, s | version 2, s | version 3, s | 2 / 1 | 3 / 2 |")
+    print("|---|---:|---:|---:|---:|---:|")
+    ratios: dict[int, list[float]] = {2: [], 3: []}
     for name in timers:
-        a, b = (float(np.median(times[(name, v)])) for v in (1, 2))
-        ratios.append(b / a)
-        print(f"| {name} | {a:.2f} | {b:.2f} | {b / a:.3f}x |")
+        a, b, c = (float(np.median(times[(name, v)])) for v in (1, 2, 3))
+        ratios[2].append(b / a)
+        ratios[3].append(c / b)
+        print(f"| {name} | {a:.2f} | {b:.2f} | {c:.2f} | {b / a:.3f}x | {c / b:.3f}x |")
     print()
-    print(f"headline: checksums cost {min(ratios) - 1:+.1%} to {max(ratios) - 1:+.1%} on reading; "
-          f"dqfd inspect verifies {v2.name} in "
-          f"{float(np.median(times[(next(iter(timers)), 2)])):.2f} s")  # fmt: skip
+    print(f"headline: checksums cost {min(ratios[2]) - 1:+.1%} to {max(ratios[2]) - 1:+.1%} on "
+          f"reading (version 2 / 1), digests {min(ratios[3]) - 1:+.1%} to "
+          f"{max(ratios[3]) - 1:+.1%} more (version 3 / 2); dqfd inspect verifies "
+          f"{files[3].name} in {np.median(times[(next(iter(timers)), 3)]):.2f} s")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -198,24 +198,46 @@ def bytes_per_step(game: str, policy: str, steps: int, keep_rgb: bool) -> float:
 
 
 def write_cost(game: str, steps: int, keep_rgb: bool, rounds: int = 7) -> dict[int, tuple]:
-    """Per format version: (median seconds to write one episode, bytes on disk per step), the
-    same scripted episode written into fresh files, the versions alternating."""
+    """Per format version (3, 2, 1): (median seconds to write one episode, bytes on disk per
+    step), the same scripted episode written into fresh files, the versions alternating."""
     settings = settings_for(game)
     env = make_env(settings, keep_rgb=keep_rgb)
     ep = rollout(settings, make_scripted("breakout", env), 0, "policy:x", keep_rgb=keep_rgb,
                  max_steps=steps, env=env)  # fmt: skip
-    times: dict[int, list[float]] = {1: [], 2: []}
+    versions = (3, 2, 1)
+    times: dict[int, list[float]] = {v: [] for v in versions}
     size: dict[int, float] = {}
     with tempfile.TemporaryDirectory() as d:
         for r in range(rounds):
-            for version in (2, 1):
+            for version in versions:
                 path = Path(d) / f"v{version}-{r}.h5"
                 with DemoWriter(path, settings, version=version) as writer:
                     t = time.perf_counter()
                     writer.write(ep)
                     times[version].append(time.perf_counter() - t)
                 size[version] = path.stat().st_size / ep.length
-    return {v: (float(np.median(times[v])), size[v]) for v in (1, 2)}
+    return {v: (float(np.median(times[v])), size[v]) for v in versions}
+
+
+def print_write_cost() -> None:
+    """The table of `write_cost` for grey frames and with rgb, and its headline ratios."""
+    print("| writing one episode (scripted Breakout) | version 1 ms | version 2 ms | version 3 ms "
+          "| 2 / 1 | 3 / 2 | bytes/step, 1 | bytes/step, 2 | bytes/step, 3 |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    ratios: dict[int, list[float]] = {2: [], 3: []}
+    for keep_rgb, steps in ((False, 1000), (True, 500)):
+        cost = write_cost("breakout", steps, keep_rgb)
+        (t1, b1), (t2, b2), (t3, b3) = cost[1], cost[2], cost[3]
+        ratios[2].append(t2 / t1)
+        ratios[3].append(t3 / t2)
+        name = f"{steps} steps{', with rgb' if keep_rgb else ''}"
+        print(f"| {name} | {t1 * 1000:.1f} | {t2 * 1000:.1f} | {t3 * 1000:.1f} | {t2 / t1:.3f}x "
+              f"| {t3 / t2:.3f}x | {b1:,.0f} | {b2:,.0f} | {b3:,.0f} |")  # fmt: skip
+    for v, what, base in ((2, "Fletcher-32 checksums", 1), (3, "CRC-32 content digests", 2)):
+        print(f"{what} (format version {v}) cost {min(ratios[v]) - 1:+.1%} to "
+              f"{max(ratios[v]) - 1:+.1%} on writing an episode, against version {base} "
+              "in the same run (the writer thread's time; the game loop does not wait "
+              "for it).")  # fmt: skip
 
 
 def main() -> None:
@@ -300,20 +322,7 @@ def main() -> None:
     print(f"(uncompressed: {raw:,} bytes grey, {raw + 210 * 160 * 3:,} with rgb, per step)")
 
     print()
-    print("| writing one episode (scripted Breakout) | version 1 ms | version 2 ms | "
-          "version 2 / 1 | bytes/step, 1 | bytes/step, 2 |")  # fmt: skip
-    print("|---|---:|---:|---:|---:|---:|")
-    ratios = []
-    for keep_rgb, steps in ((False, 1000), (True, 500)):
-        cost = write_cost("breakout", steps, keep_rgb)
-        (t1, b1), (t2, b2) = cost[1], cost[2]
-        ratios.append(t2 / t1)
-        name = f"{steps} steps{', with rgb' if keep_rgb else ''}"
-        print(f"| {name} | {t1 * 1000:.1f} | {t2 * 1000:.1f} | {t2 / t1:.3f}x | {b1:,.0f} | "
-              f"{b2:,.0f} |")  # fmt: skip
-    print(f"Fletcher-32 checksums (format version 2) cost {min(ratios) - 1:+.1%} to "
-          f"{max(ratios) - 1:+.1%} on writing an episode, against version 1 in the same run "
-          "(the writer thread's time; the game loop does not wait for it).")  # fmt: skip
+    print_write_cost()
 
 
 if __name__ == "__main__":
