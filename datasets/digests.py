@@ -57,9 +57,12 @@ def attrs_digest(attrs: Mapping[str, Any]) -> int:
 
 def stored_digest(attrs: Mapping[str, Any], key: str) -> int | str:
     """The digest stored under `key`, or a text saying why there is none usable."""
-    if key not in attrs:
+    try:
+        value = _plain(attrs[key])
+    except KeyError:
         return f"no {key} attribute"
-    value = _plain(attrs[key])
+    except (OSError, RuntimeError, ValueError, TypeError):  # a damaged object header
+        return f"the {key} attribute cannot be read"
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 0xFFFFFFFF:
         return f"{key} attribute {value!r} is not a CRC-32"
     return value
