@@ -504,7 +504,7 @@ def record(
             )  # fmt: skip
         except KeyboardInterrupt:  # every episode finished before this one is already saved
             click.echo(f"interrupted; the episodes finished so far are in {out}", err=True)
-            raise SystemExit(130) from None
+            raise SystemExit(INTERRUPTED) from None
         scores = [s for _, s, _ in results]
         steps = sum(n for n, _, _ in results)
         click.echo(
@@ -719,9 +719,7 @@ def train(
 @click.option(
     "--eps",
     type=click.FloatRange(0, 1),
-    default=0.001,
-    show_default=True,
-    help="Evaluation epsilon.",
+    help="Evaluation epsilon. Default: the run's eval_eps (the paper's 0.001 unless changed).",
 )
 @click.option(
     "--video", type=click.Path(dir_okay=False), help="Write the first episode (.gif or .mp4)."
@@ -733,7 +731,7 @@ def train(
 def eval_command(
     checkpoint: str,
     episodes: int,
-    eps: float,
+    eps: float | None,
     video: str | None,
     seed: int,
     max_steps: int | None,
@@ -749,7 +747,7 @@ def eval_command(
     r = evaluate(checkpoint, episodes, eps, video, seed, resolve_device(device), max_steps, show)
     click.echo(
         f"{checkpoint}: {episodes} episodes, mean {r.mean:.1f}, std {r.std:.1f}, "
-        f"best {r.best:g} (eps {eps})"
+        f"best {r.best:g} (eps {r.eps:g})"
     )
     if video:
         click.echo(f"video: {video}")

@@ -105,8 +105,8 @@ class Config:
                 problems.append(f"{name} must be >= 0")
         if self.replay_capacity < 1:
             problems.append("replay_capacity must be >= 1")
-        if not 0.0 <= self.gamma <= 1.0:
-            problems.append("gamma must be in [0, 1]")
+        if not 0.0 < self.gamma <= 1.0:  # the replay's n-step returns need gamma > 0
+            problems.append("gamma must be in (0, 1]")
         if not 0.0 <= self.beta0 <= 1.0:
             problems.append("beta0 must be in [0, 1]")
         for name in ("explore_eps", "eval_eps"):

@@ -144,6 +144,7 @@ def load_policy(
 class EvalResult:
     scores: list[float]  # game points per episode
     lengths: list[int]
+    eps: float = 0.001  # the epsilon played with
 
     @property
     def mean(self) -> float:
@@ -192,24 +193,26 @@ def play(
             write_frames(video, ep.rgb, fps=60 / max(settings.frame_skip, 1))
         if on_episode is not None:
             on_episode(k, ep.score, ep.length)
-    return EvalResult(scores, lengths)
+    return EvalResult(scores, lengths, eps)
 
 
 def evaluate(
     checkpoint: str | os.PathLike,
     episodes: int = 10,
-    eps: float = 0.001,
+    eps: float | None = None,
     video: str | os.PathLike | None = None,
     seed: int = 0,
     device: str | torch.device = "cpu",
     max_steps: int | None = None,
     on_episode: Any = None,
 ) -> EvalResult:
-    """Play `episodes` episodes of a trained run (see `play`); `video` records the first."""
+    """Play `episodes` episodes of a trained run (see `play`) with epsilon `eps` (default: the
+    run's `eval_eps`); `video` records the first."""
     if episodes < 1:
         raise ValueError("episodes must be >= 1")
     if video is not None:
         check_video_path(video)  # before any episode is played
     net, cfg, settings = load_network(checkpoint, device)
+    eps = cfg.eval_eps if eps is None else eps
     return play(net, cfg.frame_stack, settings, episodes, eps, seed, max_steps, device, video,
                 on_episode)  # fmt: skip

@@ -103,3 +103,24 @@ def test_schedule_fields_are_checked():
     for bad in ({"eval_every": -1}, {"eval_games": 0}, {"eval_max_steps": -5}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             Config(**bad)
+
+
+def test_dqfd_eval_plays_with_the_runs_eval_eps_unless_told(demos, tmp_path):
+    from click.testing import CliRunner
+
+    from cli import main
+
+    cfg = preset("dqfd", **{**TINY, "eval_eps": 1.0, "steps": 0})  # a run that plays at random
+    train(cfg, tmp_path / "r", demos, progress=False)
+    assert evaluate(tmp_path / "r", episodes=1).eps == 1.0
+    assert evaluate(tmp_path / "r", episodes=1, eps=0.0).eps == 0.0
+    r = CliRunner().invoke(main, ["eval", str(tmp_path / "r"), "--episodes", "1"])
+    assert r.exit_code == 0 and r.output.strip().endswith("(eps 1)"), r.output
+    r = CliRunner().invoke(main, ["eval", str(tmp_path / "r"), "--episodes", "1", "--eps", "0"])
+    assert r.exit_code == 0 and r.output.strip().endswith("(eps 0)"), r.output
+
+
+def test_gamma_zero_is_refused_where_the_config_is_made():
+    with pytest.raises(ValueError, match=r"gamma must be in \(0, 1\]"):
+        Config(gamma=0.0)
+    assert Config(gamma=1.0).gamma == 1.0
