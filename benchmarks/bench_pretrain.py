@@ -204,6 +204,22 @@ def table(curves: list[Curve], majority: float, updates: int) -> str:
     return "\n".join(lines)
 
 
+def merge(paths: list[str]) -> int:
+    """Print the table of the curves in several --out JSON files of the same demos and base."""
+    runs = [json.loads(Path(p).read_text()) for p in paths]
+    keys = {(r["demos"], r["synthetic"], json.dumps(r["base"]), r["seed"]) for r in runs}
+    if len(keys) != 1:
+        print(f"Error: {', '.join(paths)} are not runs of the same demos, base and seed",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    curves = [Curve(**c) for r in runs for c in r["curves"]]
+    updates = max(c.updates[-1] for c in curves)
+    print(f"demos {runs[0]['demos']}, base {runs[0]['base']}, seed {runs[0]['seed']}; "
+          + "; ".join(sorted({r['machine'] for r in runs})) + "\n")
+    print(table(curves, runs[0]["majority"], updates))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--demos", default="experiments/demos/pong.h5")
@@ -218,7 +234,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", default=None, help="also write the table (markdown) and curves "
                     "(JSON) here, as PATH.md / PATH.json")  # fmt: skip
+    ap.add_argument("--merge", nargs="+", metavar="JSON", help="print one table of the curves "
+                    "in these --out JSON files (variants run apart, e.g. one per core)")
     args = ap.parse_args(argv)
+    if args.merge:
+        return merge(args.merge)
     import torch
 
     from dqfd.train import load_demos
