@@ -174,11 +174,12 @@ def breakout_runs(tmp_path_factory) -> dict[str, Path]:
 
 # How far apart two fp32 runs of the fixture's setting land when only the seed differs: the
 # largest relative difference of the mean loss over updates 101-300 among seeds 0-5 (measured
-# on a Skylake-SP without bf16 units: J_DQ 0.0539-0.0613, J_n 0.2568-0.2710, J_E
-# 0.5894-0.6230). bf16 against fp32 of the same seed differed by at most 6.8%, 2.4% and 2.1%
-# there. Over updates 251-300 alone (5 metric rows) one seed's J_DQ moved by up to 25% between
-# bf16 and fp32, as much as between two seeds: a bar on that one number fails by chance.
-SEED_SPREAD = {"dq": 0.14, "nstep": 0.06, "supervised": 0.06}
+# with the default He init on a Skylake-SP without bf16 units: J_DQ 0.0622-0.0715, J_n
+# 0.2366-0.2593, J_E 0.4862-0.5317). bf16 against fp32 of the same seed differed by at most
+# 7.9%, 2.5% and 3.3% there (6.8%, 2.4%, 2.1% within spreads of 14%, 6%, 6% with torch's init). Over
+# updates 251-300 alone (5 metric rows) one seed's J_DQ moved by up to 25% between bf16 and
+# fp32, as much as between two seeds: a bar on that one number fails by chance.
+SEED_SPREAD = {"dq": 0.15, "nstep": 0.10, "supervised": 0.10}
 
 
 def test_bf16_learns_as_fp32_does(breakout_runs):
