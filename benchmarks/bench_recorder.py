@@ -1,20 +1,26 @@
 """Benchmark the recorder: per-frame work of the game loop, and bytes on disk per agent step.
 
-    .venv/bin/python benchmarks/bench_recorder.py [--steps 2000] [--zoom 4]
+    .venv/bin/python benchmarks/bench_recorder.py [--steps 2000] [--zoom 4] [--seconds 6]
 
 Runs the real keyboard recorder (recorder.play.KeyboardRecorder) without its frame-rate cap,
 pressing random keys every step, and times every emulator frame from the end of the previous
 frame's pacing sleep to the end of its drawing: emulator, preprocessing, buffering, event
 handling and drawing. The baseline, measured in the same run, is the bare emulator frame
 (`ale.act` plus reading the RGB screen). Bars: 16.7 ms (one 60 Hz frame) and 8 ms (half).
-Under SDL's dummy video driver (no screen) `display.flip` costs nothing; a real window adds
-the copy to the screen.
+Under SDL's dummy video driver (no screen) drawing costs nothing on screen; a real window adds
+the copy to it. So the real-time section plays at speed 1 (the frame clock on) for a few
+seconds at zoom 1-4 twice: with the dummy driver, and with SDL's x11 driver on a real X server
+(Xvfb 1920x1080, started here when `Xvfb` is installed, else the DISPLAY there is), and reports
+the agent steps per second actually played (15 is real time) and the frames drawn. Where there
+is no X server it says so and reports the dummy driver only.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -42,6 +48,11 @@ from recorder.scripted import make_scripted  # noqa: E402
 FRAME_60HZ_MS = 1000 / 60
 BAR_MS = 8.0
 GAME_KEYS = [pygame.K_LEFT, pygame.K_RIGHT, pygame.K_UP, pygame.K_DOWN, pygame.K_SPACE]
+# Real-time play: no FIRE, so Breakout never serves and the episode never ends (no resets).
+MOVE_KEYS = GAME_KEYS[:4]
+REAL_TIME_ZOOMS = (1, 2, 3, 4)
+X_SCREEN = (1920, 1080)  # zoom 4 (640 x 888) fits
+SLOW_DISPLAY_MS = 25.0  # a display slower than one 60 Hz frame per send (as over ssh -X)
 
 
 def machine() -> str:
@@ -134,6 +145,126 @@ def loop(game: str, steps: int, zoom: int, keep_rgb: bool) -> tuple[KeyboardReco
         t = time.perf_counter()
         rec.run()
         return rec, time.perf_counter() - t
+
+
+def realtime_play(game: str, zoom: int, seconds: float) -> tuple[float, float, float]:
+    """(agent steps/s, frames drawn/s, CPU share of one core) of the recorder at speed 1
+    with its frame clock on, over `seconds` of play from the first step, random arrow keys
+    held and released."""
+    rng = np.random.default_rng(0)
+    held: set[int] = set()
+    marks: dict[str, float] = {}
+    steps = 0
+
+    def hook(rec: KeyboardRecorder) -> None:
+        nonlocal steps
+        if rec.phase != "play":
+            return
+        now = time.perf_counter()
+        if "t0" not in marks:
+            marks["t0"], marks["c0"] = now, time.process_time()
+        if "t1" in marks:
+            return
+        if now - marks["t0"] >= seconds:
+            marks["t1"], marks["c1"] = now, time.process_time()
+            pygame.event.post(pygame.event.Event(pygame.KEYDOWN, key=pygame.K_ESCAPE, mod=0))
+            return
+        steps += 1
+        if rng.random() < 0.25:
+            key = MOVE_KEYS[int(rng.integers(len(MOVE_KEYS)))]
+            kind = pygame.KEYUP if key in held else pygame.KEYDOWN
+            (held.discard if key in held else held.add)(key)
+            pygame.event.post(pygame.event.Event(kind, key=key, mod=0))
+
+    with tempfile.TemporaryDirectory() as d:
+        rec = KeyboardRecorder(
+            settings_for(game), Path(d) / "rt.h5", zoom=zoom, speed=1.0, realtime=True,
+            start_screen=False, event_hook=hook, echo=lambda s: None,
+        )  # fmt: skip
+        rec.run()
+    span = marks["t1"] - marks["t0"]
+    shown = np.asarray(rec.stats.shown)
+    drawn = int(((shown >= marks["t0"]) & (shown <= marks["t1"])).sum())
+    return steps / span, drawn / span, (marks["c1"] - marks["c0"]) / span
+
+
+def slow_display(delay_ms: float) -> None:
+    """Make every send to the screen (flip, update) take `delay_ms` longer: a slow display."""
+    for name in ("flip", "update"):
+        fn = getattr(pygame.display, name)
+
+        def slowed(*a: object, _fn=fn) -> object:
+            time.sleep(delay_ms / 1000)
+            return _fn(*a)
+
+        setattr(pygame.display, name, slowed)
+
+
+def realtime_rows(game: str, seconds: float, delay_ms: float = 0.0) -> list[str]:
+    """Markdown rows: steps/s, frames drawn/s and CPU at each zoom, this process's video
+    driver, each send to the screen `delay_ms` slower."""
+    name = os.environ.get("SDL_VIDEODRIVER", "")
+    if delay_ms:
+        slow_display(delay_ms)
+        name += f", each send to the screen +{delay_ms:g} ms"
+    got = [realtime_play(game, z, seconds) for z in REAL_TIME_ZOOMS]
+    return [
+        f"| {name}: agent steps/s played (real time 15) | "
+        + " | ".join(f"{r:.1f}" for r, _, _ in got)
+        + " |",
+        f"| {name}: frames drawn/s (emulated 60) | "
+        + " | ".join(f"{f:.0f}" for _, f, _ in got)
+        + " |",
+        f"| {name}: CPU, % of one core | " + " | ".join(f"{c:.0%}" for _, _, c in got) + " |",
+    ]
+
+
+def x11_rows(game: str, seconds: float) -> tuple[list[str], str]:
+    """(rows, where): `realtime_rows` under SDL's x11 driver in a child process, on a fresh
+    Xvfb when one is installed, else on $DISPLAY; no rows (and why) without an X server."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from xserver import XServer  # the tests' Xvfb helper
+
+    server = None
+    with tempfile.TemporaryDirectory() as d:
+        try:
+            if shutil.which("Xvfb"):
+                server = XServer(Path(d) / "fb", X_SCREEN)
+                # The X server at this run's priority, as a desktop's runs beside its apps
+                # (XServer undoes an inherited nice for the tests).
+                os.setpriority(os.PRIO_PROCESS, server.proc.pid, os.getpriority(os.PRIO_PROCESS, 0))
+                env, where = server.env, f"Xvfb {X_SCREEN[0]}x{X_SCREEN[1]}"
+            elif os.environ.get("DISPLAY"):
+                env, where = dict(os.environ), f"DISPLAY={os.environ['DISPLAY']}"
+            else:
+                return [], "no X server (Xvfb is not installed and DISPLAY is not set)"
+            env = {**env, "SDL_VIDEODRIVER": "x11"}
+            rows = []
+            for delay in (0, SLOW_DISPLAY_MS):
+                cmd = [sys.executable, __file__, "--realtime-only", "--game", game,
+                       "--seconds", str(seconds), "--draw-delay-ms", str(delay)]  # fmt: skip
+                out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+                if out.returncode != 0:
+                    return [], f"the x11 run failed on {where}: {out.stderr.strip()[-300:]}"
+                rows += [x for x in out.stdout.splitlines() if x.startswith("|")]
+            return rows, where
+        finally:
+            if server is not None:
+                server.stop()
+
+
+def print_realtime(game: str, seconds: float) -> None:
+    """The real-time table: the dummy driver here, x11 on a real X server beside it."""
+    dummy = realtime_rows(game, seconds)
+    x11, where = x11_rows(game, seconds)
+    print(f"Real-time play at speed 1, {seconds:g} s per zoom, {game}, random arrow keys, "
+          f"nice {os.getpriority(os.PRIO_PROCESS, 0)} (x11: {where}; {machine()}):")  # fmt: skip
+    print("| real-time play | " + " | ".join(f"zoom {z}" for z in REAL_TIME_ZOOMS) + " |")
+    print("|---|" + "---:|" * len(REAL_TIME_ZOOMS))
+    for row in dummy + x11:
+        print(row)
+    if not x11:
+        print(f"x11 driver: not measured: {where}; the dummy driver draws nothing on a screen.")
 
 
 def gap_during_write(game: str, zoom: int, rows: int = 600) -> tuple[float, int, float]:
@@ -245,7 +376,23 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=2000, help="agent steps of the timed loop")
     p.add_argument("--zoom", type=int, default=4)
     p.add_argument("--game", default="breakout")
+    p.add_argument("--seconds", type=float, default=6.0, help="real-time play per zoom")
+    p.add_argument(
+        "--realtime-only",
+        action="store_true",
+        help="only the real-time rows, this process's SDL driver (the x11 child)",
+    )
+    p.add_argument(
+        "--draw-delay-ms",
+        type=float,
+        default=0.0,
+        help="with --realtime-only: each send to the screen this much slower",
+    )
     args = p.parse_args()
+    if args.realtime_only:
+        for row in realtime_rows(args.game, args.seconds, args.draw_delay_ms):
+            print(row)
+        return
     frames = args.steps * 4
 
     print(f"Machine: {machine()}")
@@ -323,6 +470,9 @@ def main() -> None:
 
     print()
     print_write_cost()
+
+    print()
+    print_realtime(args.game, args.seconds)
 
 
 if __name__ == "__main__":

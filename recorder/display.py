@@ -3,6 +3,12 @@
 `open_video()` starts pygame's video and refuses SDL's windowless fallbacks, so a missing
 display is one clear error instead of an invisible window. `fit_zoom` picks the largest zoom
 whose window fits the screen. The window can be resized; the game keeps its aspect ratio.
+
+Each game frame sends only what changed to the screen (`pygame.display.update(rects)`): the
+game's rectangle, and the HUD bar when its text changes; the whole window after a resize or a
+text screen. Measured under Xvfb with SDL's x11 driver (benchmarks/bench_recorder.py), this
+software path cost about what SDL's renderer (`pygame.SCALED`) did, and keeps the HUD's text
+at the screen's resolution, so it is the one used.
 """
 
 from __future__ import annotations
@@ -161,13 +167,17 @@ class Display:
         self._last: np.ndarray | None = None
         self._rendered: dict[tuple, list[pygame.Surface]] = {}
         self._scaled: pygame.Surface | None = None
+        self._whole = True  # the next draw sends the whole window (not only what changed)
+        self._hud_key: tuple | None = None  # what the HUD bar on screen shows
+        self._sized = (0, 0)  # the window's size when it was last sent whole
 
     def _surface(self) -> pygame.Surface:
-        """The window's surface; a resize replaces it."""
+        """The window's surface; a resize replaces it (and the next draw sends it all)."""
         screen = pygame.display.get_surface()
-        if screen is not self.screen or self._scaled is None:
+        if screen is not self.screen or self._scaled is None or screen.get_size() != self._sized:
             self.screen = screen
             self.screen.fill(BACKGROUND)
+            self._whole = True
         return self.screen
 
     def _game_rect(self) -> pygame.Rect:
@@ -191,7 +201,8 @@ class Display:
             self._rendered[key] = [font.render(line, True, color) for line in lines]
         return self._rendered[key]
 
-    def _hud(self, hud: Hud) -> None:
+    def _hud(self, hud: Hud) -> pygame.Rect:
+        """Draw the HUD bar; the area it covered (more than the bar when the message wraps)."""
         width = self.screen.get_width()
         status = self._text(hud.text(), max(1, width - 32), TEXT)
         pygame.draw.rect(self.screen, BACKGROUND, (0, 0, width, HUD_HEIGHT))
@@ -210,14 +221,35 @@ class Display:
             for line in lines:
                 self.screen.blit(line, (8, y + (HUD_ROW - line.get_height()) // 2))
                 y += line.get_height()
+        # Past the bar, the strip drawn above reaches HUD_HEIGHT + y.
+        return pygame.Rect(0, 0, width, HUD_HEIGHT + y if y > HUD_HEIGHT else HUD_HEIGHT)
 
     def draw(self, rgb: np.ndarray, hud: Hud) -> None:
-        """Show one frame (H x W x 3 uint8) and the HUD."""
-        self._frame(rgb)
-        self._hud(hud)
-        pygame.display.flip()
+        """Show one frame (H x W x 3 uint8) and the HUD: the game's rectangle is sent to the
+        screen, the HUD's only when its text changed, the whole window after a resize."""
+        rect = self._frame(rgb)
+        key = (hud.text(), hud.message, hud.recording)
+        if self._whole:
+            self._hud_key = None
+        rects = [rect]
+        if key != self._hud_key:
+            covered = self._hud(hud)
+            # A message wrapped over the game is drawn again over each new frame.
+            self._hud_key = key if covered.height <= HUD_HEIGHT else None
+            rects.append(covered)
+        self._present(rects)
 
-    def _frame(self, rgb: np.ndarray) -> None:
+    def _present(self, rects: list[pygame.Rect]) -> None:
+        """Send `rects` of the window to the screen (all of it when `_whole` is set)."""
+        if self._whole:
+            pygame.display.flip()
+            self._whole = False
+            self._sized = self.screen.get_size()
+        else:
+            pygame.display.update(rects)
+
+    def _frame(self, rgb: np.ndarray) -> pygame.Rect:
+        """Draw `rgb` scaled into the game's rectangle (not yet on screen); the rectangle."""
         self._surface()
         self._last = rgb
         rect = self._game_rect()
@@ -225,8 +257,10 @@ class Display:
         if self._scaled is None or self._scaled.get_size() != rect.size:
             self._scaled = pygame.Surface(rect.size, 0, frame)
             self.screen.fill(BACKGROUND)
+            self._whole = True
         pygame.transform.scale(frame, rect.size, self._scaled)
         self.screen.blit(self._scaled, rect.topleft)
+        return rect
 
     def _lines(self, title: str, lines: list[str]) -> None:
         width = max(1, self.screen.get_width() - 32)
@@ -246,7 +280,9 @@ class Display:
         self._lines(title, lines)
         if hud is not None:
             self._hud(hud)
-        pygame.display.flip()
+        self._whole = True
+        self._present([])
+        self._whole = True  # the game's next frame replaces all of this page
 
     def overlay(self, title: str, lines: list[str], hud: Hud) -> None:
         """The last frame, darkened, with text over it (pause and press-a-key screens).
@@ -261,7 +297,9 @@ class Display:
         self.screen.blit(shade, (0, 0))
         self._lines(title, lines)
         self._hud(hud)
-        pygame.display.flip()
+        self._whole = True
+        self._present([])
+        self._whole = True  # the game's next frame replaces all of this page
 
     def close(self) -> None:
         pygame.display.quit()

@@ -1,19 +1,26 @@
 """The keyboard recorder: a pygame game loop that records people (or a policy) playing.
 
-Every emulator frame is drawn through the environment's `on_frame` callback and paced at
-60 x speed frames/s (gym environments: their render fps x speed); keys are read once per
-agent step and the action is held for its `frame_skip` frames. A key tapped and released
-between two steps still counts for the next step. Games whose key map has `start_keys`
-(classic control) wait on each episode's first frame for one of them. Losing the window's
-focus pauses the game until the player resumes it. Finished episodes go to a background
-writer thread, so the window keeps drawing while they are written.
+Every emulator frame goes through the environment's `on_frame` callback, paced at 60 x speed
+frames/s (gym environments: their render fps x speed) and drawn; when drawing falls behind
+that clock, frames are emulated and recorded as always but not drawn (at most MAX_UNDRAWN in
+a row), so the game keeps its time. Each episode stores the steps per second it actually
+played, and the HUD says so when that stays below the target. Keys are read once per agent
+step and the action is held for its `frame_skip` frames; keys already held when an episode
+starts or play resumes count (the keyboard's state is read, not only key-down events). A key
+tapped and released between two steps still counts for the next step. Games whose key map
+has `start_keys` (classic control) wait on each episode's first frame for a press of one of
+them. Losing the window's focus pauses the game until the player resumes it. Finished
+episodes go to a background writer thread, so the window keeps drawing while they are
+written.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,11 +53,69 @@ HUMAN_SOURCE = "human-keyboard"
 MESSAGE_SECONDS = 4.0
 # What ends an episode from the keyboard, as stored in `end_reason`.
 END_BY_COMMAND = {"save": "player_save", "quit": "player_quit"}
+# Drawing behind the game's clock: at most this many emulator frames in a row go undrawn
+# (Atari at speed 1 still draws 15 frames/s); behind by more than LAG_LIMIT frames' time (a
+# stall: the OS, a display that froze, a draw slower than that), the time past it is let go
+# rather than raced after.
+MAX_UNDRAWN = 3
+LAG_LIMIT = 6
+# The HUD warns when the steps played over the last SLOW_WINDOW_S stay under SLOW_SHARE of
+# the target, until they are back over CLEAR_SHARE.
+SLOW_WINDOW_S, SLOW_SHARE, CLEAR_SHARE = 3.0, 0.9, 0.95
+
+
+class Pace:
+    """Steps per second actually played in an episode, pauses left out, and over the last
+    SLOW_WINDOW_S (for the HUD's warning)."""
+
+    def __init__(self) -> None:
+        self.start(time.perf_counter())
+
+    def start(self, now: float) -> None:
+        """A new episode's clock, from `now`."""
+        self.t0, self.steps, self.ideal_s, self.paused_s = now, 0, 0.0, 0.0
+        self.window: deque[tuple[float, int]] = deque([(now, 0)])
+        self.slow: float | None = None  # the window's rate while it is too slow
+
+    def step(self, now: float, target: float) -> None:
+        """One step played at `target` steps/s (its ideal duration 1 / target)."""
+        self.steps += 1
+        self.ideal_s += 1.0 / target
+        self.window.append((now, self.steps))
+        while len(self.window) > 2 and now - self.window[1][0] >= SLOW_WINDOW_S:
+            self.window.popleft()
+        t, n = self.window[0]
+        if now - t >= SLOW_WINDOW_S:
+            rate = (self.steps - n) / (now - t)
+            limit = (CLEAR_SHARE if self.slow is not None else SLOW_SHARE) * target
+            self.slow = rate if rate < limit else None
+
+    def restart_window(self, now: float) -> None:
+        """After a pause or a speed change: the window judges only what follows."""
+        self.window = deque([(now, self.steps)])
+        self.slow = None
+
+    def played_s(self, now: float) -> float:
+        return max(now - self.t0 - self.paused_s, 1e-9)
+
+    def achieved(self, now: float) -> float:
+        """Steps per second over the episode so far, pauses left out."""
+        return self.steps / self.played_s(now)
+
+    def share(self, now: float) -> float:
+        """The share of real time (at the chosen speeds) the episode kept: 1 is on time."""
+        return self.ideal_s / self.played_s(now)
+
+
+def slow_text(rate: float, target: float, zoom: float) -> str:
+    """The HUD's words for a display that cannot keep the game's rate."""
+    hint = f"try --zoom {math.ceil(zoom) - 1}" if zoom > 1 else "try a local display"
+    return f"display too slow: {rate:.0f} of {target:.3g} steps/s; {hint}"
 
 
 @dataclass
 class FrameStats:
-    """Per-frame timings of the loop, in seconds.
+    """Per-frame timings of the loop, in seconds (`work` and `cpu` for every emulator frame).
 
     `work`: time from the end of one frame's pacing sleep to the end of the next frame's
     drawing (emulator, preprocessing, buffering, events, drawing). `shown`: perf_counter
@@ -59,9 +124,10 @@ class FrameStats:
     """
 
     work: list[float] = field(default_factory=list)
-    shown: list[float] = field(default_factory=list)
+    shown: list[float] = field(default_factory=list)  # drawn frames only
     cpu: list[float] = field(default_factory=list)
     starts: list[int] = field(default_factory=list)  # index of each episode's first frame
+    undrawn: int = 0  # frames emulated but not drawn (drawing was behind the clock)
 
 
 @dataclass
@@ -151,6 +217,11 @@ class KeyboardRecorder:
         self._message = ("", 0.0)
         self._lives: int | None = None
         self._action = ""
+        self.pace = Pace()
+        self._undrawn = 0  # frames in a row not drawn
+        self._episode_undrawn = 0
+        self._notes: dict[int, str] = {}  # id(episode) -> what its "saved" line adds
+        self._slow_note = ""  # for the episode being finished
 
     # --- entry point -----------------------------------------------------------------------
     def run(self) -> RecordResult:
@@ -205,18 +276,36 @@ class KeyboardRecorder:
 
     # --- frames ----------------------------------------------------------------------------
     def _on_frame(self, rgb: np.ndarray) -> None:
+        if self.realtime:
+            frame_s = 1.0 / (self.fps * self.speed)
+            now = time.perf_counter()
+            if self._next_t is None:  # the clock starts again (after a reset's stall)
+                self._next_t = now
+            self._next_t += frame_s
+            lag = now - self._next_t
+            if lag > LAG_LIMIT * frame_s:
+                self._next_t += lag - LAG_LIMIT * frame_s  # a stall: that time is lost
+            if lag > 0 and self._undrawn < MAX_UNDRAWN:
+                self._undrawn += 1  # behind the clock: emulated and recorded, not drawn
+                self._episode_undrawn += 1
+                self.stats.undrawn += 1
+                self._frame_done(shown=None)
+                return
+        self._undrawn = 0
         self.display.draw(rgb, self.hud)
+        now = time.perf_counter()
+        self._frame_done(shown=now)
+        if self.realtime and self._next_t > now:
+            time.sleep(self._next_t - now)
+        self._t_ready, self._cpu_ready = time.perf_counter(), time.thread_time()
+
+    def _frame_done(self, shown: float | None) -> None:
         now, cpu = time.perf_counter(), time.thread_time()
         self.stats.work.append(now - self._t_ready)
         self.stats.cpu.append(cpu - self._cpu_ready)
-        self.stats.shown.append(now)
-        if self.realtime:
-            self._next_t += 1.0 / (self.fps * self.speed)
-            if self._next_t > now:
-                time.sleep(self._next_t - now)
-            elif now - self._next_t > 2.0 / (self.fps * self.speed):
-                self._next_t = now  # fell behind by more than 2 frames: do not race to catch up
-        self._t_ready, self._cpu_ready = time.perf_counter(), time.thread_time()
+        if shown is not None:
+            self.stats.shown.append(shown)
+        self._t_ready, self._cpu_ready = now, cpu
 
     def _say(self, text: str) -> None:
         self._message = (text, time.monotonic() + MESSAGE_SECONDS)
@@ -235,7 +324,12 @@ class KeyboardRecorder:
         self.hud.rate = self.rate()
         self.hud.recording = self.phase == "play"
         text, until = self._message
-        self.hud.message = text if time.monotonic() < until else ""
+        text = text if time.monotonic() < until else ""
+        slow = self.pace.slow if self.realtime and self.phase == "play" else None
+        if slow is not None:
+            warning = slow_text(slow, self.rate(), self.display.zoom)
+            text = f"{warning} | {text}" if text else warning
+        self.hud.message = text
 
     # --- events ----------------------------------------------------------------------------
     def _events(self) -> list[str]:
@@ -267,6 +361,7 @@ class KeyboardRecorder:
         if options:
             self.speed = min(options) if faster else max(options)
             self._speed_log.append([self.step, self.speed])
+            self.pace.restart_window(time.perf_counter())
 
     def _start_screen(self) -> bool:
         """Show the key map until Enter or space (True) or Esc / close (False)."""
@@ -287,7 +382,7 @@ class KeyboardRecorder:
             if "quit" in commands:
                 return False
             if "save" in commands or "space" in self._tapped:
-                self._held.clear()
+                self._held = self._pressed()
                 self._tapped.clear()
                 self.phase = "play"
                 return True
@@ -315,16 +410,27 @@ class KeyboardRecorder:
                 if self.realtime:
                     time.sleep(1 / 30)
         finally:
-            self._pauses.append([self.step, round(time.monotonic() - t0, 3), why])
+            seconds = time.monotonic() - t0
+            self._pauses.append([self.step, round(seconds, 3), why])
+            self.pace.paused_s += seconds
             self._resume()
 
+    def _pressed(self) -> set[str]:
+        """The game keys held down now, by the keyboard's state (keys pressed before a pause
+        or an episode's start send no new key-down event)."""
+        if self.key_map is None:
+            return set()
+        state = pygame.key.get_pressed()
+        return {name for name in GAME_KEYS if state[pygame.key.key_code(name)]}
+
     def _resume(self) -> None:
-        """Back to play after a pause or a wait: no stale keys, no race to catch up."""
+        """Back to play after a pause or a wait: the keys held now, no race to catch up."""
         self.phase = "play"
-        self._held.clear()
+        self._held = self._pressed()
         self._tapped.clear()
         self._next_t = self._t_ready = time.perf_counter()
         self._cpu_ready = time.thread_time()
+        self.pace.restart_window(self._t_ready)
 
     def _wait_for_start_key(self) -> bool:
         """Hold the episode's first frame until a start key (True) or Esc / close (False).
@@ -369,7 +475,10 @@ class KeyboardRecorder:
         # A seeded reset reloads the ROM (about 0.1 s of CPU): say so rather than freeze.
         self.display.overlay(f"Episode {index}", ["starting ..."], self.hud)
         self.stats.starts.append(len(self.stats.work))  # that frame's work includes the reset
+        self._next_t = None  # the reset's stall (before its no-op frames) is not raced after
         obs, info = self.env.reset(seed=seed)
+        self._next_t = time.perf_counter()
+        self._held = self._pressed()  # a key held through the reset counts from step 0
         lives = int(info.get("lives", 0))
         self._lives = lives if lives > 0 else None
         if self.key_map is not None and self.key_map.start_keys and self.policy is None:
@@ -379,6 +488,8 @@ class KeyboardRecorder:
             self._speed_log = []  # a speed chosen while waiting is the episode's own speed
         self.echo(f"episode {index}: playing (seed {seed})")
         builder = EpisodeBuilder(obs, seed, self.source, rgb=info["rgb"] if self.keep_rgb else None)
+        self.pace.start(time.perf_counter())
+        self._episode_undrawn = 0
         start_speed = self.speed
         action = 0
         while True:
@@ -404,6 +515,7 @@ class KeyboardRecorder:
             self._tapped.clear()
             self._action = action_label(self.settings, action)
             obs, reward, terminated, truncated, info = self.env.step(action)
+            self.pace.step(time.perf_counter(), self.rate())
             builder.add(
                 action, reward, obs, terminated, truncated, info.get("lives", 0), info.get("rgb")
             )
@@ -432,7 +544,22 @@ class KeyboardRecorder:
         return next((c for c in commands if c in ("discard", "save", "quit")), None)
 
     def _finish_args(self, start_speed: float) -> dict[str, Any]:
-        args: dict[str, Any] = {"speed": start_speed, "steps_per_second": self.rate(start_speed)}
+        now = time.perf_counter()
+        args: dict[str, Any] = {
+            "speed": start_speed,
+            "steps_per_second": self.rate(start_speed),  # the target
+            "achieved_steps_per_second": round(self.pace.achieved(now), 2),
+            "frames_not_drawn": self._episode_undrawn,
+        }
+        share = self.pace.share(now)
+        if self.realtime and share < SLOW_SHARE:
+            target = args["achieved_steps_per_second"] / share
+            self._slow_note = (
+                f"; display too slow: played {args['achieved_steps_per_second']:.3g} of "
+                f"{target:.3g} steps/s ({share:.0%} of real time)"
+            )
+        else:
+            self._slow_note = ""
         if self._speed_log:
             args["speed_changes"] = list(self._speed_log)  # [step, new speed] pairs
         if self._pauses:
@@ -440,6 +567,8 @@ class KeyboardRecorder:
         return args
 
     def _save(self, episode: Episode) -> None:
+        if self._slow_note:
+            self._notes[id(episode)], self._slow_note = self._slow_note, ""
         self.saver.submit(episode)
         self.result.saved.append((episode.length, episode.end_reason))
         self.result.scores.append(episode.score)
@@ -453,4 +582,4 @@ class KeyboardRecorder:
             f"{episode.end_reason}"
         )
         self._say(text)
-        self.echo(f"{text} -> {self.out}")
+        self.echo(f"{text}{self._notes.pop(id(episode), '')} -> {self.out}")

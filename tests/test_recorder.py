@@ -222,7 +222,10 @@ def test_realtime_pacing_never_runs_faster_than_60_frames_per_second_times_speed
     shown = np.asarray(rec.stats.shown)[starts + 1 :]  # after the reset's stall
     rate = (len(shown) - 1) / (shown[-1] - shown[0])
     assert rate <= 60 * 4.0 * 1.05, f"{rate:.0f} frames/s"
-    assert len(shown) >= 150  # 40 steps of 4 frames, plus the no-op start frames
+    # Every frame is emulated (some may go undrawn when drawing is behind the clock).
+    emulated = len(rec.stats.work) - starts - 1
+    assert emulated >= 150  # 40 steps of 4 frames, plus the no-op start frames
+    assert (emulated - 1) / (shown[-1] - shown[0]) <= 60 * 4.0 * 1.1
 
 
 def test_appending_says_so_and_refuses_other_settings(tmp_path):
@@ -332,7 +335,8 @@ def test_classic_control_waits_for_a_key_and_records_nothing_before_it(tmp_path)
         assert demos.load(1).actions.tolist() == [0, 0, 0]
         # "=" while waiting chose the speed the episode starts at: not a change during it.
         info = demos.episodes[0]
-        assert info.speed == 0.25 and info.meta == {"steps_per_second": 12.5}
+        assert info.speed == 0.25 and info.meta["steps_per_second"] == 12.5
+        assert "speed_changes" not in info.meta
         assert [e.end_reason for e in demos.episodes] == ["player_save"] * 2
 
 
