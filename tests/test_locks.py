@@ -5,9 +5,9 @@ lock file's name cannot destroy a user's file."""
 from __future__ import annotations
 
 import multiprocessing
-import time
 import traceback
 from pathlib import Path
+from typing import Any
 
 import pytest
 from synthetic import SETTINGS, synthetic_episode, write_synthetic
@@ -20,27 +20,30 @@ from datasets.reader import DemoFile
 from datasets.writer import DemoWriter
 
 OK, BUSY, FAILED = 0, 3, 4
-HOLD_S = 0.2  # how long each writer keeps writing: the two always overlap
+HOLD_S = 5.0  # at most this long a writer keeps writing, until the other has tried
 
 
-def _write(kind: str, out: Path, start: multiprocessing.synchronize.Barrier) -> None:
-    """A child process: wait for the other, then write one episode into `out` as an import
-    (`write_atomically`) or as the recorder does (`DemoWriter`); exit OK, BUSY or FAILED."""
+def _write(kind: str, out: Path, start: Any, tried: Any) -> None:
+    """A child process: wait for the other (`start`, a barrier), then write one episode into
+    `out` as an import (`write_atomically`) or as the recorder does (`DemoWriter`), staying in
+    the middle of it until the other has tried too (`tried`, an event); exit OK, BUSY or
+    FAILED."""
     ep = synthetic_episode(5, seed=1)
     code = OK
     try:
         start.wait(timeout=10)
         if kind == "import":
-            write_atomically(out, SETTINGS, [ep], on_episode=lambda i, e: time.sleep(HOLD_S))
+            write_atomically(out, SETTINGS, [ep], on_episode=lambda i, e: tried.wait(HOLD_S))
         else:
             with DemoWriter(out, SETTINGS) as w:
                 w.write(ep)
-                time.sleep(HOLD_S)
+                tried.wait(HOLD_S)
     except FileBusyError:
         code = BUSY
     except BaseException:  # noqa: BLE001 - reported through the exit code
         traceback.print_exc()
         code = FAILED
+    tried.set()
     raise SystemExit(code)
 
 
@@ -51,14 +54,14 @@ def test_two_writers_into_a_new_file_never_both_succeed(tmp_path: Path, kinds) -
     ctx = multiprocessing.get_context("fork")  # no interpreter start-up: fast
     for r in range(3):
         out = tmp_path / f"new{r}.h5"
-        start = ctx.Barrier(2)
-        procs = [ctx.Process(target=_write, args=(k, out, start)) for k in kinds]
+        start, tried = ctx.Barrier(2), ctx.Event()
+        procs = [ctx.Process(target=_write, args=(k, out, start, tried)) for k in kinds]
         for p in procs:
             p.start()
         for p in procs:
             p.join(timeout=30)
         codes = sorted(p.exitcode for p in procs)
-        assert codes == [OK, BUSY], (kinds, r, codes)  # they overlap: one is refused
+        assert codes == [OK, BUSY], (kinds, r, codes)  # one writes while the other tries
         with DemoFile(out) as demos:
             assert len(demos) == 1  # the winner's episode, whole
             assert not [k for k in demos.h5.keys() if not k.startswith("episode_")]
