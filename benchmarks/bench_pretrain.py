@@ -214,8 +214,12 @@ def merge(paths: list[str]) -> int:
         return 1
     curves = [Curve(**c) for r in runs for c in r["curves"]]
     updates = max(c.updates[-1] for c in curves)
+    machines = sorted({r["machine"].split(", load average")[0] for r in runs})
+    loads = [float(r["machine"].split("load average ")[1].split(",")[0]) for r in runs
+             if "load average " in r["machine"]]  # fmt: skip
+    load = f"; load average {min(loads):.1f}-{max(loads):.1f} at the starts" if loads else ""
     print(f"demos {runs[0]['demos']}, base {runs[0]['base']}, seed {runs[0]['seed']}; "
-          + "; ".join(sorted({r['machine'] for r in runs})) + "\n")
+          f"{'; '.join(machines)}{load}\n")
     print(table(curves, runs[0]["majority"], updates))
     return 0
 
