@@ -325,7 +325,9 @@ def test_a_second_recorder_is_refused_up_front(tmp_path: Path, no_play: list[str
         proc.stdin.close()
         proc.wait(timeout=30)
     DemoWriter(path, SETTINGS).close()  # free again once the recorder is gone
-    assert not (tmp_path / "d.h5.lock").exists()
+    from datasets.locks import lock_path
+
+    assert not lock_path(path).exists()  # released with the writer
 
 
 def test_inspect_waits_for_the_episode_being_written(tmp_path: Path) -> None:
