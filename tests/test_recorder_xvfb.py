@@ -8,8 +8,10 @@ skipped, except under CI, where that is a failure.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
+import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -209,3 +211,82 @@ def test_kill_9_right_after_enter_never_loses_an_earlier_episode(x, tmp_path):
         assert now[: len(kept)] == kept, f"run {run}: an earlier episode changed or was lost"
         assert len(now) == len(kept) + 1 if when == "saved" else len(now) - len(kept) in (0, 1)
         kept = now
+
+
+def test_a_held_key_counts_through_enter_and_a_pause_in_real_time(x, tmp_path):
+    """Right held down before Enter on the start screen, 2 s into play, through P, P, and 1 s
+    after: every step of it is RIGHT, 2 s of it about 30 steps (15 steps/s at zoom 3)."""
+    out = tmp_path / "held.h5"
+    rec = Recorder(x, "--game", "hero", "--out", str(out), "--seed", "3", "--episodes", "1")
+    try:
+        window = x.find_window(TITLE)
+        x.xdotool("windowfocus", "--sync", str(window))
+        x.xdotool("keydown", "Right")
+        x.xdotool("key", "Return")
+        rec.wait_for("episode 0: playing")
+        time.sleep(2.0)
+        x.xdotool("key", "p")
+        time.sleep(0.5)
+        x.xdotool("key", "p")
+        time.sleep(1.0)
+        x.xdotool("keyup", "Right")
+        time.sleep(0.4)
+        x.xdotool("key", "Return")
+        rec.wait_for("saved episode 0:")
+        assert rec.finish() == 0
+    finally:
+        x.xdotool("keyup", "Right")
+        rec.kill()
+    with DemoFile(out) as demos:
+        ep = demos.load(0)
+    names = [ATARI_ACTIONS[a] for a in ep.actions]
+    ((paused_at, _, why),) = ep.meta["pauses"]
+    assert why == "player" and 27 <= paused_at <= 33, paused_at  # 2 s of RIGHT before P
+    assert names[:paused_at] == ["RIGHT"] * paused_at  # held through Enter: from step 0
+    after = names[paused_at:]
+    resumed = after.index("NOOP")
+    assert 12 <= resumed <= 18, after  # ~1 s held after the resume counts
+    assert set(after[resumed:]) == {"NOOP"}
+    assert ep.meta["achieved_steps_per_second"] >= 14.0, ep.meta
+
+
+def test_a_display_too_slow_for_the_game_is_said_on_the_hud_and_at_save(x, tmp_path):
+    """The X server stopped 250 ms of every 270 (SIGSTOP / SIGCONT) for 5 s: drawing cannot
+    keep 15 steps/s even with frames left undrawn, and the HUD, the log and the file say so."""
+    out = tmp_path / "slow.h5"
+    rec, window = start(x, out, "--seed", "4")
+    stop = threading.Event()
+
+    def stutter() -> None:
+        while not stop.is_set():
+            os.kill(x.proc.pid, signal.SIGSTOP)
+            time.sleep(0.25)
+            os.kill(x.proc.pid, signal.SIGCONT)
+            time.sleep(0.02)
+
+    try:
+        rec.wait_for("episode 0: playing")
+        time.sleep(0.5)
+        stutterer = threading.Thread(target=stutter)
+        stutterer.start()
+        time.sleep(5.0)
+        stop.set()
+        stutterer.join()
+        os.kill(x.proc.pid, signal.SIGCONT)
+        time.sleep(0.3)
+        shot = window_shot(x, window)
+        x.xdotool("key", "Escape")
+        line = rec.wait_for("saved episode 0:")
+        assert rec.finish() == 0
+    finally:
+        stop.set()
+        os.kill(x.proc.pid, signal.SIGCONT)
+        rec.kill()
+    assert re.search(r"player_quit; display too slow: played [\d.]+ of 15 steps/s", line), line
+    with DemoFile(out) as demos:
+        meta = demos.episodes[0].meta
+    assert meta["achieved_steps_per_second"] < 13.5 and meta["frames_not_drawn"] > 0, meta
+    save_shot(shot, tmp_path / "recorder-slow.png")
+    message = shot[HUD_HEIGHT // 2 : HUD_HEIGHT].astype(int)  # the warning, in amber
+    amber = (message[..., 0] > 180) & (message[..., 1] > 120) & (message[..., 2] < 110)
+    assert amber.sum() > 200, amber.sum()
