@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import h5py
 import numpy as np
 
 from datasets.env import EnvSettings
@@ -49,4 +50,20 @@ def write_synthetic(path: Path, episodes: list[Episode], settings: EnvSettings =
     writer = DemoWriter(path, settings)
     for ep in episodes:
         writer.write(ep)
+    return path
+
+
+def reseal(path: Path) -> Path:
+    """Write the digests of a version 3 file anew after a test edited it on purpose (a forgery
+    consistent enough to pass every check but the replay)."""
+    from datasets.digests import ATTRS_DIGEST, DATA_DIGEST, attrs_digest, data_digest
+
+    with h5py.File(path, "r+") as f:
+        for name, g in f.items():
+            if not name.startswith("episode_"):
+                continue
+            for d in g.values():
+                d.attrs[DATA_DIGEST] = data_digest(d[()])
+            g.attrs[ATTRS_DIGEST] = attrs_digest(g.attrs)
+        f.attrs[ATTRS_DIGEST] = attrs_digest(f.attrs)
     return path

@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from conftest import SAMPLE
-from synthetic import synthetic_episode, write_synthetic
-from test_integrity import reseal
+from synthetic import reseal, synthetic_episode, write_synthetic
 
 from cli import main
 from datasets.env import ATARI_ACTIONS, make_env, settings_for

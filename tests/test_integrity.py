@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from conftest import REPO, write_demos
-from synthetic import SETTINGS, synthetic_episode, write_synthetic
+from synthetic import SETTINGS, reseal, synthetic_episode, write_synthetic
 
 from cli import main
 from datasets.env import EnvSettings
@@ -44,22 +44,6 @@ def damage(path: Path, dataset: str, chunk: int, edit: Callable[[bytearray, int,
     data = bytearray(path.read_bytes())
     edit(data, info.byte_offset, info.size)
     path.write_bytes(bytes(data))
-
-
-def reseal(path: Path) -> Path:
-    """Write the digests of a version 3 file anew after a test edited it on purpose (a forgery
-    consistent enough to pass every check but the replay)."""
-    from datasets.digests import ATTRS_DIGEST, DATA_DIGEST, attrs_digest, data_digest
-
-    with h5py.File(path, "r+") as f:
-        for name, g in f.items():
-            if not name.startswith("episode_"):
-                continue
-            for d in g.values():
-                d.attrs[DATA_DIGEST] = data_digest(d[()])
-            g.attrs[ATTRS_DIGEST] = attrs_digest(g.attrs)
-        f.attrs[ATTRS_DIGEST] = attrs_digest(f.attrs)
-    return path
 
 
 def flip_bit(data: bytearray, offset: int, size: int) -> None:

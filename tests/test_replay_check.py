@@ -10,7 +10,7 @@ from pathlib import Path
 import h5py
 import pytest
 from conftest import SAMPLE, write_demos
-from synthetic import write_synthetic
+from synthetic import reseal, write_synthetic
 
 from datasets.env import make_env, settings_for
 from datasets.episode import rollout
@@ -33,7 +33,7 @@ def tamper(honest: Path, tmp: Path, edit: Callable[[h5py.File], None]) -> Path:
     shutil.copy(honest, path)
     with h5py.File(path, "a") as f:
         edit(f)
-    return path
+    return reseal(path)  # a forgery consistent enough to pass every check but the replay
 
 
 def test_honest_file_passes_and_is_not_modified(honest: Path) -> None:
