@@ -17,7 +17,7 @@ from typing import Any
 SUPERVISED_KINDS = ("margin", "cross_entropy")
 TD_KINDS = ("huber", "mse")
 PRECISIONS = ("auto", "fp32", "bf16")
-INITS = ("torch", "he")  # dqfd.network.initialize
+INITS = ("auto", "he", "torch")  # dqfd.network.initialize
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,8 @@ class Config:
     eval_max_steps: int = 0  # step limit of each evaluation game; 0: the settings' limit
     # --- network ---------------------------------------------------------------------------
     dueling: bool = True  # dueling heads (value + advantage)
-    init: str = "he"  # weight init: he (N(0, 2/fan_in), zero biases) or torch (its defaults)
+    init: str = "auto"  # weight init: he (N(0, 2/fan_in)), torch (its defaults); auto: he for
+    # the Atari network (it ends the supervised-loss plateau), torch for the vector MLP
     mlp_hidden: int = 128  # width of the vector-observation MLP
     mlp_layers: int = 2  # hidden layers of the vector-observation MLP
     channels_last: bool = True  # Atari network memory format (about 8% faster on CPU)

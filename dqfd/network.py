@@ -103,7 +103,7 @@ def initialize(net: nn.Module, kind: str) -> nn.Module:
     with zero biases, so activations keep their scale through the layers."""
     if kind == "torch":
         return net
-    if kind != "he":
+    if kind != "he":  # "auto" is resolved by build_network
         raise ValueError(f"unknown init {kind!r}; known: {', '.join(INITS)}")
     for m in net.modules():
         if isinstance(m, (nn.Conv2d, nn.Linear)):
@@ -119,15 +119,21 @@ def build_network(
     dueling: bool = True,
     mlp_hidden: int = 128,
     mlp_layers: int = 2,
-    init: str = "he",
+    init: str = "auto",
 ) -> nn.Module:
-    """The Q-network for observations of `obs_shape` (one stacked state, without batch)."""
+    """The Q-network for observations of `obs_shape` (one stacked state, without batch).
+
+    `init` "auto" is He for the Atari network (measured: it ends the supervised-loss plateau
+    of pre-training, experiments/README.md) and torch's default for the vector MLP (He there
+    moved a classic-control verdict: MountainCar's DQfD-vs-imitation, a weak win, became a tie).
+    """
     if len(obs_shape) == 3:
         if obs_shape[1:] != (84, 84):
             raise ValueError(f"the Atari network takes (stack, 84, 84) input, got {obs_shape}")
-        return initialize(AtariQNetwork(obs_shape[0], n_actions, dueling), init)
+        net = AtariQNetwork(obs_shape[0], n_actions, dueling)
+        return initialize(net, "he" if init == "auto" else init)
     if len(obs_shape) == 1:
         net = VectorQNetwork(obs_shape[0], n_actions, mlp_hidden, mlp_layers, dueling)
-        return initialize(net, init)
+        return initialize(net, "torch" if init == "auto" else init)
     raise ValueError(f"no network for observations of shape {obs_shape}")
 

@@ -73,3 +73,15 @@ def test_he_init_draws_weights_at_two_over_fan_in_and_zero_biases():
     assert torch.count_nonzero(conv.bias) > 0
     with pytest.raises(ValueError, match="unknown init"):
         initialize(default, "xavier")
+
+
+def test_auto_init_is_he_for_the_atari_network_and_torch_for_the_mlp():
+    for init in ("auto", "he", "torch"):
+        torch.manual_seed(0)
+        atari = build_network((4, 84, 84), 18, init=init)
+        torch.manual_seed(0)
+        mlp = build_network((4,), 2, init=init)
+        he_atari = torch.count_nonzero(atari.torso[0].bias) == 0
+        he_mlp = torch.count_nonzero(mlp.torso[0].bias) == 0
+        assert (he_atari, he_mlp) == {"auto": (True, False), "he": (True, True),
+                                      "torch": (False, False)}[init]  # fmt: skip
