@@ -13,6 +13,7 @@ at the screen's resolution, so it is the one used.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import sys
 import tempfile
@@ -40,6 +41,52 @@ class NoDisplayError(RuntimeError):
     """There is no screen to open the game window on."""
 
 
+# X errors of this process (text of each), caught instead of Xlib's default handler, which
+# prints them and exits 1 (a window destroyed by another client: the episode played lost).
+X_ERRORS: list[str] = []
+_x_handler = None  # the ctypes callback Xlib holds: kept alive here
+_x_set_handler = None
+
+
+def catch_x_errors() -> bool:
+    """Route Xlib's protocol errors (BadWindow, BadDrawable ...) into X_ERRORS (again, if
+    something else was put in its place); True when done (libX11 is there: SDL's x11 driver
+    loads the same library)."""
+    global _x_handler, _x_set_handler
+    if _x_set_handler is not None:
+        _x_set_handler(_x_handler)
+        return True
+    try:
+        x11 = ctypes.CDLL("libX11.so.6")
+    except OSError:
+        return False
+
+    class XErrorEvent(ctypes.Structure):
+        _fields_ = [
+            ("type", ctypes.c_int), ("display", ctypes.c_void_p),
+            ("resourceid", ctypes.c_ulong), ("serial", ctypes.c_ulong),
+            ("error_code", ctypes.c_ubyte), ("request_code", ctypes.c_ubyte),
+            ("minor_code", ctypes.c_ubyte),
+        ]  # fmt: skip
+
+    handler_type = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(XErrorEvent))
+    x11.XGetErrorText.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_int]
+
+    def handler(display: int, event: ctypes._Pointer) -> int:
+        e = event.contents
+        text = ctypes.create_string_buffer(160)
+        x11.XGetErrorText(display, e.error_code, text, len(text))
+        X_ERRORS.append(f"{text.value.decode(errors='replace')}, request {e.request_code}")
+        return 0
+
+    _x_handler = handler_type(handler)
+    x11.XSetErrorHandler.argtypes = [handler_type]
+    x11.XSetErrorHandler.restype = ctypes.c_void_p
+    _x_set_handler = x11.XSetErrorHandler
+    _x_set_handler(_x_handler)
+    return True
+
+
 def open_video() -> str:
     """Start pygame's video and return its driver; NoDisplayError when it has no window.
 
@@ -48,6 +95,9 @@ def open_video() -> str:
     fallback refused. A driver named in SDL_VIDEODRIVER is taken as asked for, so
     `SDL_VIDEODRIVER=dummy` still runs the loop without a window (the tests do).
     """
+    # Before SDL's x11 driver starts: it keeps the handler it finds and puts it back on quit
+    # (when closing a window that is already gone raises one more X error).
+    catch_x_errors()
     with tempfile.TemporaryFile() as held:
         saved = os.dup(2)
         sys.stderr.flush()
@@ -149,19 +199,34 @@ class Fonts:
 
 class Display:
     """A resizable window showing RGB frames scaled by `zoom` (None: fit the screen), a HUD
-    bar on top. `size` is the window's size at start."""
+    bar on top. `size` is the window's size at start. A zoom too large for the screen is
+    brought down to the one that fits, and `warning` says so ("" otherwise); drivers without
+    a screen (dummy) take any zoom."""
 
     def __init__(self, title: str, frame_shape: tuple[int, int], zoom: float | None = None):
         if zoom is not None and zoom <= 0:
             raise ValueError(f"zoom must be positive, got {zoom}")
-        open_video()
+        driver = open_video()
         self.fonts = Fonts()
         h, w = frame_shape
+        desktop = pygame.display.get_desktop_sizes()[0]
+        fits = fit_zoom(frame_shape, desktop)
+        self.warning = ""
         if zoom is None:
-            zoom = fit_zoom(frame_shape, pygame.display.get_desktop_sizes()[0])
+            zoom = fits
+        elif zoom > fits and driver not in NO_WINDOW_DRIVERS:
+            self.warning = (
+                f"--zoom {zoom:g} does not fit the {desktop[0]}x{desktop[1]} screen (the window "
+                f"would be {round(w * zoom)}x{round(h * zoom) + HUD_HEIGHT}): zoom {fits:g}"
+            )
+            zoom = fits
         self.zoom = zoom
         self.frame_size = (w, h)
         self.size = (max(1, round(w * zoom)), max(1, round(h * zoom)) + HUD_HEIGHT)
+        self._x11 = driver == "x11"
+        X_ERRORS.clear()
+        if self._x11:
+            catch_x_errors()
         self.screen = pygame.display.set_mode(self.size, pygame.RESIZABLE)
         pygame.display.set_caption(title)
         self._last: np.ndarray | None = None
@@ -170,6 +235,12 @@ class Display:
         self._whole = True  # the next draw sends the whole window (not only what changed)
         self._hud_key: tuple | None = None  # what the HUD bar on screen shows
         self._sized = (0, 0)  # the window's size when it was last sent whole
+
+    @property
+    def lost(self) -> str:
+        """Why the window is gone ("" while it is there): the first X error since it opened
+        (another client destroyed it, or the X server refused it). Nothing is drawn then."""
+        return X_ERRORS[0] if X_ERRORS else ""
 
     def _surface(self) -> pygame.Surface:
         """The window's surface; a resize replaces it (and the next draw sends it all)."""
@@ -227,6 +298,8 @@ class Display:
     def draw(self, rgb: np.ndarray, hud: Hud) -> None:
         """Show one frame (H x W x 3 uint8) and the HUD: the game's rectangle is sent to the
         screen, the HUD's only when its text changed, the whole window after a resize."""
+        if self.lost:
+            return
         rect = self._frame(rgb)
         key = (hud.text(), hud.message, hud.recording)
         if self._whole:
@@ -276,6 +349,8 @@ class Display:
 
     def text_screen(self, title: str, lines: list[str], hud: Hud | None = None) -> None:
         """A full-window page of text (the start screen)."""
+        if self.lost:
+            return
         self._surface().fill(BACKGROUND)
         self._lines(title, lines)
         if hud is not None:
@@ -288,6 +363,8 @@ class Display:
         """The last frame, darkened, with text over it (pause and press-a-key screens).
 
         Drawn afresh each call, so calling it again (after a resize) changes nothing else."""
+        if self.lost:
+            return
         if self._last is not None:
             self._frame(self._last)
         else:

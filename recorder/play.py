@@ -222,6 +222,8 @@ class KeyboardRecorder:
         self._episode_undrawn = 0
         self._notes: dict[int, str] = {}  # id(episode) -> what its "saved" line adds
         self._slow_note = ""  # for the episode being finished
+        self._lost_said = False  # the window is gone, and that was said
+        self.display: Display | None = None
 
     # --- entry point -----------------------------------------------------------------------
     def run(self) -> RecordResult:
@@ -233,7 +235,7 @@ class KeyboardRecorder:
         if self.saver.appending:
             self.result.appended_to = self.first_index
             self.echo(f"appending to {self.out} ({self.first_index} episodes)")
-        self.display: Display | None = None
+        self.display = None
         try:
             self._open()
             if not self.show_start or self._start_screen():
@@ -246,11 +248,13 @@ class KeyboardRecorder:
             if self.display is not None:
                 self.env.on_frame = None
                 self.display.close()
-            self.saver.close(
-                on_wait=lambda n: self.echo(f"writing {n} episode(s) to {self.out} ...")
-            )
-            if not self.saver.appending and self.saver.written == 0:
-                self.out.unlink(missing_ok=True)  # quit before saving anything: leave no file
+            try:
+                self.saver.close(
+                    on_wait=lambda n: self.echo(f"writing {n} episode(s) to {self.out} ...")
+                )
+            finally:  # nothing saved (quit at once, or the first write failed): no new file
+                if not self.saver.appending and self.saver.written == 0:
+                    self.out.unlink(missing_ok=True)
         return self.result
 
     def _open(self) -> None:
@@ -266,6 +270,8 @@ class KeyboardRecorder:
         _, info = self.env.reset(seed=self.seed)  # the first frame, to size the window
         first = info["rgb"] if "rgb" in info else self.env.render()
         self.display = Display(f"dqfd record: {s.display_name}", first.shape[:2], self.zoom)
+        if self.display.warning:
+            self.echo(self.display.warning)
         self.steps_per_frame = s.frame_skip if s.kind == "atari" else 1
         self.hud = Hud(s.display_name, speed=self.speed, recording=True)
         self._t_ready, self._cpu_ready = time.perf_counter(), time.thread_time()
@@ -337,6 +343,14 @@ class KeyboardRecorder:
         if self.event_hook is not None:
             self.event_hook(self)
         commands = []
+        if self.display is not None and self.display.lost:
+            if not self._lost_said:
+                self._lost_said = True
+                self.echo(
+                    f"the game window is gone ({self.display.lost}): saving the episode "
+                    "being played and quitting"
+                )
+            commands.append("quit")
         for event in pygame.event.get():
             if event.type == pygame.QUIT:
                 commands.append("quit")

@@ -290,3 +290,39 @@ def test_a_display_too_slow_for_the_game_is_said_on_the_hud_and_at_save(x, tmp_p
     message = shot[HUD_HEIGHT // 2 : HUD_HEIGHT].astype(int)  # the warning, in amber
     amber = (message[..., 0] > 180) & (message[..., 1] > 120) & (message[..., 2] < 110)
     assert amber.sum() > 200, amber.sum()
+
+
+@pytest.mark.parametrize("when", ["playing", "start screen"])
+def test_a_window_destroyed_from_outside_saves_the_episode_and_exits(x, tmp_path, when):
+    """XDestroyWindow from another client: Xlib's default handler would exit 1 on the X
+    error, losing the episode; the recorder saves it as player_quit and says so in one line.
+    On the start screen nothing was played: no file is left. (That run also asks for a zoom
+    larger than the screen: it gets the one that fits, and a line that says so.)"""
+    out = tmp_path / "gone.h5"
+    if when == "playing":
+        rec, window = start(x, out, "--seed", "6")
+    else:
+        rec = Recorder(x, "--game", "hero", "--out", str(out), "--zoom", "6")
+        window = x.find_window(TITLE)
+        assert rec.wait_for("--zoom 6") == (
+            "--zoom 6 does not fit the 1024x768 screen (the window would be 960x1308): zoom 3"
+        )
+        assert x.geometry(window)[2:] == (160 * 3, 210 * 3 + HUD_HEIGHT)
+    try:
+        if when == "playing":
+            rec.wait_for("episode 0: playing")
+            time.sleep(1.0)
+        x.destroy_window(window)
+        gone = rec.wait_for("the game window is gone")
+        assert rec.finish() == 0
+    finally:
+        rec.kill()
+    assert re.fullmatch(r"the game window is gone \(Bad\w+ .*\): saving the episode being "
+                        r"played and quitting", gone), gone  # fmt: skip
+    if when == "start screen":
+        assert not out.exists() and rec.lines[-1] == f"0 episode(s) saved to {out}"
+        return
+    assert rec.lines[-2].startswith("saved episode 0:") and "player_quit" in rec.lines[-2]
+    assert validate(out, frames=True).ok
+    with DemoFile(out) as demos:
+        assert demos.episodes[0].end_reason == "player_quit" and demos.episodes[0].length >= 10

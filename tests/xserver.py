@@ -134,6 +134,23 @@ class XServer:
         finally:
             x11.XCloseDisplay(dpy)
 
+    def destroy_window(self, window: int) -> None:
+        """Destroy a window from another client (XDestroyWindow), as a crashed window manager
+        or `xkill`-like tool may: its owner gets X errors (BadWindow, BadDrawable)."""
+        x11 = ctypes.CDLL(ctypes.util.find_library("X11") or "libX11.so.6")
+        x11.XOpenDisplay.restype = ctypes.c_void_p
+        x11.XOpenDisplay.argtypes = [ctypes.c_char_p]
+        x11.XDestroyWindow.argtypes = [ctypes.c_void_p, ctypes.c_ulong]
+        x11.XFlush.argtypes = x11.XCloseDisplay.argtypes = [ctypes.c_void_p]
+        dpy = x11.XOpenDisplay(self.display.encode())
+        if not dpy:
+            raise RuntimeError(f"cannot open {self.display}")
+        try:
+            x11.XDestroyWindow(dpy, window)
+            x11.XFlush(dpy)
+        finally:
+            x11.XCloseDisplay(dpy)
+
     def stop(self) -> None:
         self.proc.terminate()
         try:

@@ -1,0 +1,52 @@
+"""The recorder's window and file at the edges: a zoom too large for the screen, a first write
+that fails (SDL dummy driver)."""
+
+from __future__ import annotations
+
+import pygame
+import pytest
+from test_recorder import Script, recorder, tap
+
+import datasets.writer
+from recorder import display as display_module
+from recorder.display import HUD_HEIGHT, Display, fit_zoom
+
+ATARI = (210, 160)
+
+
+def test_a_zoom_larger_than_the_screen_is_brought_down_with_a_warning(monkeypatch):
+    def x11() -> str:  # as on a real screen (the dummy driver's size)
+        pygame.display.init()
+        return "x11"
+
+    monkeypatch.setattr(display_module, "open_video", x11)
+    pygame.display.init()
+    desktop = pygame.display.get_desktop_sizes()[0]
+    fits = fit_zoom(ATARI, desktop)
+    d = Display("t", ATARI, zoom=fits + 3)
+    assert d.zoom == fits and d.screen.get_size() == (160 * fits, 210 * fits + HUD_HEIGHT)
+    assert d.warning == (
+        f"--zoom {fits + 3:g} does not fit the {desktop[0]}x{desktop[1]} screen (the window "
+        f"would be {160 * (fits + 3):g}x{210 * (fits + 3) + HUD_HEIGHT:g}): zoom {fits:g}"
+    )
+    d.close()
+    d = Display("t", ATARI, zoom=fits)  # one that fits: kept, nothing said
+    assert d.zoom == fits and d.warning == ""
+    d.close()
+
+
+def test_the_dummy_driver_takes_any_zoom():
+    d = Display("t", ATARI, zoom=9)
+    assert d.zoom == 9 and d.warning == ""
+    d.close()
+
+
+def test_a_failed_first_write_leaves_no_file(tmp_path, monkeypatch):
+    def full(self, episode):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(datasets.writer.DemoWriter, "write", full)
+    out = tmp_path / "full.h5"
+    with pytest.raises(OSError, match="No space left"):
+        recorder(out, Script({(0, 3): tap("return"), (1, 2): tap("escape")})).run()
+    assert not out.exists()
