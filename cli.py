@@ -673,7 +673,9 @@ def train(
 
         if out is not None and Path(out).resolve() != Path(resume_dir).resolve():
             raise click.ClickException(f"--out {out} and --resume {resume_dir} name different runs")
-        meta = RunDir(resume_dir, resume=True).read_config()
+        run_dir = RunDir(resume_dir, resume=True)  # refused here if another process trains in it
+        meta = run_dir.read_config()
+        run_dir.unlock()
         if overrides.get("precision") == "auto":
             from datasets.env import EnvSettings
             from dqfd.precision import resolve_precision

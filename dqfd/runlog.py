@@ -31,8 +31,13 @@ EPISODE_COLUMNS = ("episode", "step", "update", "return", "length")
 EVAL_COLUMNS = ("position", "update", "step", "game", "return", "length")
 
 
+LOCK_NAME = ".dqfd-run.lock"  # held (flock) by the process training in the directory
+
+
 class RunDir:
-    """Files of one training run. `resume=False` refuses a directory that holds a run."""
+    """Files of one training run. `resume=False` refuses a directory that holds a run or
+    anything else (a folder of the user's is never written into); a run is written by one
+    process at a time (`lock`, taken by `write_config` or a resume)."""
 
     def __init__(self, path: str | os.PathLike, resume: bool = False):
         self.path = Path(path)
@@ -44,21 +49,65 @@ class RunDir:
         self.model_path = self.path / "model.pt"
         self.curve_path = self.path / "curve.png"
         self.tb_path = self.path / "tb"
+        self.resume = resume
+        self._tb: Any = None
+        self._lock_fd: int | None = None
         if resume:
             if not self.config_path.exists():
                 raise ValueError(f"{self.path}: not a run directory (no config.json)")
+            self.lock()  # first: a run another process is training has no checkpoint yet
             if not self.checkpoint_path.exists():
+                self.unlock()
                 raise ValueError(f"{self.path}: no checkpoint.pt to resume from")
         elif self.config_path.exists():
             raise ValueError(
                 f"{self.path}: already holds a run; continue it with --resume {self.path} "
                 "or choose another --out"
             )
-        self._tb: Any = None
+        elif self.path.exists() and not self.path.is_dir():
+            raise ValueError(f"{self.path}: not a directory; choose another --out")
+        elif self.path.exists() and (others := sorted(
+            q.name for q in self.path.iterdir() if q.name != LOCK_NAME
+        )):  # fmt: skip
+            shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
+            raise ValueError(
+                f"{self.path}: holds files ({shown}) and is not a run directory (no "
+                "config.json); choose a new or empty --out"
+            )
+
+    def lock(self) -> None:
+        """Hold the directory's lock (an flock, which the kernel releases if the process dies);
+        ValueError if another live process holds it, or, for a new run, if a run appeared."""
+        import fcntl
+
+        if self._lock_fd is not None:
+            return
+        self.path.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            pid = os.read(fd, 32).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise ValueError(
+                f"{self.path}: another process (pid {pid}) is training in it; wait for it to "
+                "end or choose another --out"
+            ) from None
+        if not self.resume and self.config_path.exists():  # a run that finished meanwhile
+            os.close(fd)
+            raise ValueError(f"{self.path}: already holds a run; choose another --out")
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        self._lock_fd = fd
+
+    def unlock(self) -> None:
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
 
     # --- config ----------------------------------------------------------------------------
     def write_config(self, meta: dict[str, Any]) -> None:
-        self.path.mkdir(parents=True, exist_ok=True)
+        self.lock()
         tmp = self.config_path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         os.replace(tmp, self.config_path)
@@ -121,9 +170,11 @@ class RunDir:
             self._tb.flush()
 
     def close(self) -> None:
+        """Close the event files and release the lock (safe to call again)."""
         if self._tb is not None:
             self._tb.close()
             self._tb = None
+        self.unlock()
 
     # --- learning curve --------------------------------------------------------------------
     def plot(self, title: str = "") -> Path:

@@ -449,22 +449,14 @@ def _install_sigint(trainer: Trainer) -> Any:
 
 
 def _run(trainer: Trainer, title: str) -> TrainResult:
-    previous = _install_sigint(trainer)
-    trainer.progress.start()
     try:
-        interrupted = trainer.loop()
-        if not interrupted and trainer.cfg.eval_every and trainer.last_eval != trainer.position:
-            trainer.evaluate_now()  # the end of the run
-        trainer.show()
-    finally:
-        trainer.progress.stop()
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
-    if trainer.window["n"] and not interrupted:
-        trainer.log_row()
-    trainer.save_checkpoint()
-    trainer.run.plot(title)
-    trainer.run.close()
+        interrupted = _loop(trainer)
+        if trainer.window["n"] and not interrupted:
+            trainer.log_row()
+        trainer.save_checkpoint()
+        trainer.run.plot(title)
+    finally:  # the run directory's lock is released however the run ends
+        trainer.run.close()
     if interrupted:
         trainer.progress.print(
             f"interrupted: checkpoint written; continue with --resume {trainer.run.path}"
@@ -477,6 +469,22 @@ def _run(trainer: Trainer, title: str) -> TrainResult:
         interrupted,
         list(trainer.returns),
     )
+
+
+def _loop(trainer: Trainer) -> bool:
+    """The training loop with Ctrl-C handling and the progress display; True if interrupted."""
+    previous = _install_sigint(trainer)
+    trainer.progress.start()
+    try:
+        interrupted = trainer.loop()
+        if not interrupted and trainer.cfg.eval_every and trainer.last_eval != trainer.position:
+            trainer.evaluate_now()  # the end of the run
+        trainer.show()
+        return interrupted
+    finally:
+        trainer.progress.stop()
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
 
 
 def train(
@@ -515,9 +523,12 @@ def train(
     trainer.hook = hook
     meta = _meta(cfg, settings, None if demos is None else str(demos), preset)
     meta["precision"] = {"requested": requested, "chosen": chosen, "why": why}
-    run.write_config(meta)
-    run.open_logs()
-    return _run(trainer, f"{preset} on {settings.display_name}")
+    try:
+        run.write_config(meta)  # takes the run's lock
+        run.open_logs()
+        return _run(trainer, f"{preset} on {settings.display_name}")
+    finally:
+        run.unlock()
 
 
 def resume(
@@ -537,7 +548,20 @@ def resume(
         raise ValueError(
             f"a resumed run can change only {', '.join(RESUME_CHANGES)}, not {', '.join(bad)}"
         )
-    run = RunDir(out, resume=True)
+    run = RunDir(out, resume=True)  # holds the run's lock from here
+    try:
+        return _resume(run, device, progress, hook, changes)
+    finally:
+        run.unlock()  # (the run released it already when it ran)
+
+
+def _resume(
+    run: RunDir,
+    device: str | torch.device,
+    progress: bool,
+    hook: Callable[[Trainer], None] | None,
+    changes: dict[str, Any],
+) -> TrainResult:
     meta = run.read_config()
     saved = Config.from_dict(meta["config"])
     settings = EnvSettings.from_json(meta["settings"])
