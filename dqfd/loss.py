@@ -30,6 +30,12 @@ import torch.nn.functional as F
 
 from dqfd.config import Config
 
+# The names of the loss terms, the one list train.py and runlog.py derive theirs from: the
+# minibatch terms (J_DQ, J_n, J_E), the L2 term (J_L2 = ||theta||^2, read from the weights when
+# logging) and their weighted total.
+BATCH_TERMS = ("dq", "nstep", "supervised")
+LOSS_TERMS = ("total", *BATCH_TERMS, "l2")
+
 
 @dataclass
 class LossInputs:

@@ -21,10 +21,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from dqfd.loss import LOSS_TERMS
+
 METRIC_COLUMNS = (
-    "phase", "update", "step", "episode", "beta", "loss_total", "loss_dq", "loss_nstep",
-    "loss_supervised", "loss_l2", "td_mean", "demo_share", "demo_fraction", "upsample_ratio",
-    "updates_per_s", "steps_per_s", "recent_return",
+    "phase", "update", "step", "episode", "beta", *(f"loss_{t}" for t in LOSS_TERMS),
+    "td_mean", "demo_share", "demo_fraction", "upsample_ratio", "updates_per_s", "steps_per_s",
+    "recent_return",
 )  # fmt: skip
 EPISODE_COLUMNS = ("episode", "step", "update", "return", "length")
 # position: pre-training updates, then pretrain_updates + interaction steps (the schedule's x)

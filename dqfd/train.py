@@ -41,14 +41,15 @@ from dqfd.checkpoint import (
     require_finite,
 )
 from dqfd.config import Config
+from dqfd.loss import BATCH_TERMS, LOSS_TERMS
 from dqfd.memory import check_batch_memory
 from dqfd.precision import resolve_precision
 from dqfd.runlog import ProgressDisplay, RunDir
 
 CHECKPOINT_FORMAT = "dqfd-checkpoint"
 CHECKPOINT_VERSION = 1
-LOSS_PARTS = ("total", "dq", "nstep", "supervised", "l2")
-BATCH_PARTS = ("total", "dq", "nstep", "supervised")  # summed over a log window, as tensors
+LOSS_PARTS = LOSS_TERMS
+BATCH_PARTS = ("total", *BATCH_TERMS)  # summed over a log window, as tensors
 # Config fields a resume may change: they extend the schedule or change only speed and logging.
 RESUME_CHANGES = ("steps", "replay_threads", "log_every", "checkpoint_every")
 

@@ -427,3 +427,18 @@ def test_resume_refuses_a_damaged_or_foreign_checkpoint_in_one_line(cartpole_dem
     torch.save({"format": "something-else"}, ck)
     with pytest.raises(ValueError, match="not a dqfd training checkpoint"):
         resume(run, progress=False)
+
+
+def test_every_loss_term_reaches_metrics_csv_and_tensorboard(cartpole_demos, tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from dqfd.loss import LOSS_TERMS
+
+    train(preset("dqfd", **TINY), tmp_path / "r", cartpole_demos, progress=False)
+    last = rows(tmp_path / "r" / "metrics.csv")[-1]
+    for term in LOSS_TERMS:  # each term is logged and each is at work in a DQfD run
+        assert float(last[f"loss_{term}"]) > 0, term
+    acc = EventAccumulator(str(tmp_path / "r" / "tb"))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    assert {f"train/loss_{t}" for t in LOSS_TERMS} <= tags, tags
