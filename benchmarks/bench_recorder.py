@@ -200,6 +200,49 @@ def slow_display(delay_ms: float) -> None:
         setattr(pygame.display, name, slowed)
 
 
+def present_ms(path: str, zoom: int, frames: int = 240) -> float:
+    """Median ms to scale one ALE-sized frame of noise and send it to the screen, by `path`:
+    "flip" (the whole window, as the recorder did), "update" (the game's rectangle, as it
+    does) or "scaled" (SDL's renderer scales a 160 x 210 window: pygame.SCALED)."""
+    pygame.display.init()
+    w, h, hud = 160, 210, 48
+    rng = np.random.default_rng(0)
+    noise = [rng.integers(0, 256, (h, w, 3), dtype=np.uint8) for _ in range(8)]
+    if path == "scaled":
+        screen = pygame.display.set_mode((w, h + hud // zoom), pygame.SCALED)
+    else:
+        screen = pygame.display.set_mode((w * zoom, h * zoom + hud))
+    game = pygame.Rect(0, hud, w * zoom, h * zoom)
+    scaled, timer = None, Timer(frames)
+    for i in range(frames):
+        pygame.event.pump()
+        with timer:
+            frame = pygame.image.frombuffer(noise[i % 8], (w, h), "RGB")
+            if path == "scaled":
+                screen.blit(frame, (0, hud // zoom))
+                pygame.display.flip()
+                continue
+            scaled = scaled or pygame.Surface(game.size, 0, frame)
+            pygame.transform.scale(frame, game.size, scaled)
+            screen.blit(scaled, game.topleft)
+            pygame.display.flip() if path == "flip" else pygame.display.update([game])
+    pygame.display.quit()
+    return ms(timer.wall[20:])[0]
+
+
+def present_rows() -> list[str]:
+    """Markdown rows of `present_ms` at each zoom, this process's video driver."""
+    name = os.environ.get("SDL_VIDEODRIVER", "")
+    what = {"flip": "whole window (flip)", "update": "game rectangle (update)",
+            "scaled": "SDL renderer (SCALED)"}  # fmt: skip
+    return [
+        f"| {name}: scale + send one frame, ms median, {label} | "
+        + " | ".join(f"{present_ms(path, z):.2f}" for z in REAL_TIME_ZOOMS)
+        + " |"
+        for path, label in what.items()
+    ]
+
+
 def realtime_rows(game: str, seconds: float, delay_ms: float = 0.0) -> list[str]:
     """Markdown rows: steps/s, frames drawn/s and CPU at each zoom, this process's video
     driver, each send to the screen `delay_ms` slower."""
@@ -254,15 +297,25 @@ def x11_rows(game: str, seconds: float) -> tuple[list[str], str]:
 
 
 def print_realtime(game: str, seconds: float) -> None:
-    """The real-time table: the dummy driver here, x11 on a real X server beside it."""
+    """The real-time table: the dummy driver here, x11 on a real X server beside it, and a
+    closing line of the steps per second played."""
     dummy = realtime_rows(game, seconds)
     x11, where = x11_rows(game, seconds)
-    print(f"Real-time play at speed 1, {seconds:g} s per zoom, {game}, random arrow keys, "
-          f"nice {os.getpriority(os.PRIO_PROCESS, 0)} (x11: {where}; {machine()}):")  # fmt: skip
+    nice = os.getpriority(os.PRIO_PROCESS, 0)
+    print(f"Real-time play at speed 1 (the frame clock on), {seconds:g} s per zoom, {game}, "
+          f"random arrow keys, nice {nice}, load average {os.getloadavg()[0]:.1f}; x11: "
+          f"{where}:")  # fmt: skip
     print("| real-time play | " + " | ".join(f"zoom {z}" for z in REAL_TIME_ZOOMS) + " |")
     print("|---|" + "---:|" * len(REAL_TIME_ZOOMS))
     for row in dummy + x11:
         print(row)
+    played = [r for r in dummy + x11 if "steps/s played" in r]
+    figures = "; ".join(
+        r.split(":")[0].strip("| ") + " " + ", ".join(c.strip() for c in r.split("|")[2:-1])
+        for r in played
+    )
+    print(f"Steps/s played at zoom {REAL_TIME_ZOOMS[0]}-{REAL_TIME_ZOOMS[-1]} (real time 15): "
+          f"{figures}.")  # fmt: skip
     if not x11:
         print(f"x11 driver: not measured: {where}; the dummy driver draws nothing on a screen.")
 
@@ -390,7 +443,8 @@ def main() -> None:
     )
     args = p.parse_args()
     if args.realtime_only:
-        for row in realtime_rows(args.game, args.seconds, args.draw_delay_ms):
+        rows = realtime_rows(args.game, args.seconds, args.draw_delay_ms)
+        for row in rows + ([] if args.draw_delay_ms else present_rows()):
             print(row)
         return
     frames = args.steps * 4
