@@ -45,10 +45,8 @@ def load_network(
     _check_run_config(p, settings)
     weights = data["online"] if data["format"] == "dqfd-model" else data["agent"]["online"]
     require_finite(weights, p, "the network")
-    env = make_env(settings)
-    obs_shape = tuple(env.observation_space.shape)
-    shape = (cfg.frame_stack, *obs_shape) if len(obs_shape) == 2 else obs_shape
-    net = build_network(shape, int(env.action_space.n), cfg.dueling, cfg.mlp_hidden, cfg.mlp_layers)
+    shape, n_actions = _network_shape(data, cfg, settings)
+    net = build_network(shape, n_actions, cfg.dueling, cfg.mlp_hidden, cfg.mlp_layers)
     try:
         net.load_state_dict(weights)
     except RuntimeError as e:
@@ -58,6 +56,19 @@ def load_network(
     if chosen == "bf16":
         net = ComputeCopy(net).net.eval()
     return net, cfg, settings
+
+
+def _network_shape(
+    data: dict[str, Any], cfg: Config, settings: EnvSettings
+) -> tuple[tuple[int, ...], int]:
+    """(state shape, actions) as model.pt stores them; a checkpoint, or a model.pt written
+    before they were stored, has them recomputed from an environment."""
+    if "state_shape" in data and "n_actions" in data:
+        return tuple(int(x) for x in data["state_shape"]), int(data["n_actions"])
+    env = make_env(settings)
+    obs_shape = tuple(env.observation_space.shape)
+    shape = (cfg.frame_stack, *obs_shape) if len(obs_shape) == 2 else obs_shape
+    return shape, int(env.action_space.n)
 
 
 def _check_run_config(path: Path, settings: EnvSettings) -> None:

@@ -124,3 +124,16 @@ def test_gamma_zero_is_refused_where_the_config_is_made():
     with pytest.raises(ValueError, match=r"gamma must be in \(0, 1\]"):
         Config(gamma=0.0)
     assert Config(gamma=1.0).gamma == 1.0
+
+
+def test_load_network_reads_the_shape_model_pt_stores(demos, tmp_path, monkeypatch):
+    import dqfd.evaluate as ev
+
+    train(preset("dqfd", **{**TINY, "steps": 0}), tmp_path / "r", demos, progress=False)
+    calls = []
+    real = ev.make_env
+    monkeypatch.setattr(ev, "make_env", lambda *a, **k: calls.append(a) or real(*a, **k))
+    net, cfg, _ = ev.load_network(tmp_path / "r" / "model.pt")
+    assert calls == [] and net.head.advantage[-1].out_features == 2  # CartPole: 2 actions
+    ev.load_network(tmp_path / "r" / "checkpoint.pt")  # stores no shape: one env to ask
+    assert len(calls) == 1
