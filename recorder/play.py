@@ -485,6 +485,7 @@ class KeyboardRecorder:
         self._speed_log, self._pauses, self._action = [], [], ""
         seed = self._next_seed()
         index = self.first_index + self.episode
+        self._lives = None  # the new episode's are known after its reset, not the last one's
         self._update_hud(None)
         # A seeded reset reloads the ROM (about 0.1 s of CPU): say so rather than freeze.
         self.display.overlay(f"Episode {index}", ["starting ..."], self.hud)

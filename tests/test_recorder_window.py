@@ -8,6 +8,7 @@ import pytest
 from test_recorder import Script, recorder, tap
 
 import datasets.writer
+from datasets.reader import DemoFile
 from recorder import display as display_module
 from recorder.display import HUD_HEIGHT, Display, fit_zoom
 
@@ -50,3 +51,37 @@ def test_a_failed_first_write_leaves_no_file(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="No space left"):
         recorder(out, Script({(0, 3): tap("return"), (1, 2): tap("escape")})).run()
     assert not out.exists()
+
+
+def test_the_starting_overlay_does_not_show_the_last_episodes_lives(tmp_path):
+    """Breakout served and left alone loses lives; the next episode's "starting" screen shows
+    no lives (not the last episode's), its play the new episode's 5."""
+    seen: list[tuple[str, int | None]] = []
+
+    class Look(Script):
+        def __call__(self, rec):
+            if rec.phase == "play" and rec.attempt == 1 and rec.step == 1:
+                seen.append(("playing", rec.hud.lives))
+            super().__call__(rec)
+
+    out = tmp_path / "lives.h5"
+    script = Look({(0, 1): tap("space"), (0, 300): tap("return"), (1, 2): tap("escape")})
+    rec = recorder(out, script)
+    open_window = rec._open
+
+    def opened() -> None:
+        open_window()
+        overlay = rec.display.overlay
+
+        def looked(title, lines, hud):
+            if title.startswith("Episode 1"):
+                seen.append(("starting", hud.lives))
+            overlay(title, lines, hud)
+
+        rec.display.overlay = looked
+
+    rec._open = opened
+    rec.run()
+    with DemoFile(out) as demos:
+        assert demos.load(0).lives[-1] < 5  # the first episode lost some
+    assert seen == [("starting", None), ("playing", 5)]
