@@ -11,6 +11,7 @@ import contextlib
 import dataclasses
 import difflib
 import json
+import math
 import re
 import signal
 import threading
@@ -34,8 +35,16 @@ ATARI_ACTIONS: tuple[str, ...] = (
 FRAMES_PER_SECOND = 60  # the ALE emulator's frame rate
 
 
+ENV_KINDS = ("atari", "gym")
+
+
 class UnknownGameError(ValueError):
     """A game name that is neither an ALE ROM nor a registered gymnasium id."""
+
+
+def _is_int(value: Any) -> bool:
+    """An int (Python or numpy), not a bool."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
 @dataclass(frozen=True)
@@ -58,6 +67,34 @@ class EnvSettings:
     max_pool: bool = True  # max over the last two emulator frames of a step
     max_episode_frames: int = 108_000  # emulator frames (30 minutes at 60 frames/s)
 
+    def __post_init__(self) -> None:
+        problems = self.problems()
+        if problems:
+            raise ValueError("; ".join(problems))
+
+    def problems(self) -> list[str]:
+        """Each field of the wrong type or out of range, as `name: why` (bools are not ints,
+        strings are not numbers); the game's existence is `check_game`'s."""
+        out = []
+        for f in dataclasses.fields(self):
+            value, kind = getattr(self, f.name), SETTINGS_TYPES[f.name]
+            if kind is float and _is_int(value):
+                value = float(value)
+            ok = _is_int(value) if kind is int else isinstance(value, kind)
+            if not ok:
+                out.append(f"{f.name}: {value!r} is not {_TYPE_WORDS[kind]}")
+                continue
+            lo, hi = SETTINGS_RANGES.get(f.name, (None, None))
+            if kind is float and not math.isfinite(value):
+                out.append(f"{f.name}: {value!r} is not a finite number")
+            elif lo is not None and not lo <= value <= hi:
+                out.append(f"{f.name}: {value!r} is not in {lo}..{hi}")
+        if isinstance(self.kind, str) and self.kind not in ENV_KINDS:
+            out.append(f"kind: {self.kind!r} is not one of {', '.join(ENV_KINDS)}")
+        if isinstance(self.game, str) and not self.game:
+            out.append("game: empty")
+        return out
+
     def to_json(self) -> str:
         """Canonical JSON (sorted keys), so equal settings give equal strings."""
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
@@ -75,7 +112,9 @@ class EnvSettings:
         unknown = sorted(set(data) - names)
         if unknown:
             raise ValueError(f"unknown settings keys: {', '.join(unknown)}")
-        return cls(**data)
+        settings = cls(**data)
+        check_game(settings)
+        return settings
 
     def differences(self, other: EnvSettings) -> list[str]:
         """Human-readable `name: mine != theirs` for every field that differs."""
@@ -100,6 +139,36 @@ class EnvSettings:
         if self.kind == "atari":
             return "".join(part.capitalize() for part in self.game.split("_"))
         return self.game
+
+
+# The type and inclusive range of every settings field (checked by EnvSettings on creation).
+SETTINGS_TYPES: dict[str, type] = {
+    f.name: {"int": int, "float": float, "bool": bool, "str": str}[str(f.type)]
+    for f in dataclasses.fields(EnvSettings)
+}
+SETTINGS_RANGES: dict[str, tuple[float, float]] = {
+    "frame_skip": (1, 1000),
+    "repeat_action_probability": (0.0, 1.0),
+    "noop_max": (0, 100_000),
+    "frame_size": (1, 4096),
+    "max_episode_frames": (0, 2**31 - 1),  # ALE counts frames in an int32; 0: no limit
+}
+_TYPE_WORDS = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
+
+
+def check_game(settings: EnvSettings) -> None:
+    """UnknownGameError unless the settings' game exists for their kind: an ALE ROM id for
+    "atari", a registered gymnasium id that is not an ALE game for "gym"."""
+    game = settings.game
+    if settings.kind == "atari":
+        if game not in _atari_roms().values():
+            raise UnknownGameError(f"game: {game!r} is not an ALE game (ROM id)")
+        return
+    spec = gym.registry.get(game)
+    if spec is None or "ale_py" in str(spec.entry_point):
+        atari = _squash(re.sub(r"(NoFrameskip)?-v\d+$", "", re.sub(r"^ALE/", "", game)))
+        hint = " (an Atari game: kind atari)" if atari in _atari_roms() else ""
+        raise UnknownGameError(f"game: {game!r} is not a registered gymnasium id{hint}")
 
 
 def log_reward(r: np.ndarray | float) -> np.ndarray:

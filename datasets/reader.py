@@ -57,6 +57,11 @@ def _attr_str(value: Any) -> str:
     return value.decode() if isinstance(value, bytes) else str(value)
 
 
+def _shown(value: Any) -> str:
+    """An attribute's value as a message shows it: strings quoted, numbers as they are."""
+    return repr(_attr_str(value)) if isinstance(value, (str, bytes)) else str(value)
+
+
 def open_h5(path: str | os.PathLike) -> h5py.File:
     """Open an HDF5 file read-only, turning every way it can fail into DemoFileError."""
     p = Path(path)
@@ -97,20 +102,22 @@ class DemoFile:
         # With strict=False an episode whose attributes cannot be read is left out of
         # `episodes` and listed here (group name -> why), so validation can report them all.
         self.damaged: dict[str, str] = {}
+        self._strict = strict
         try:
             self._check_root()
             self.episodes: list[EpisodeInfo] = []
             for name in self._episode_names():
                 try:
                     self.episodes.append(self._info(name))
-                except (DemoFileError, OSError, KeyError, ValueError, TypeError) as e:
+                except (DemoFileError, OSError, KeyError, ValueError, TypeError,
+                        OverflowError) as e:  # fmt: skip
                     if strict:
                         raise
                     self.damaged[name] = str(e)
         except DemoFileError:
             self.close()
             raise
-        except (OSError, KeyError, ValueError, RuntimeError) as e:
+        except (OSError, KeyError, ValueError, RuntimeError, TypeError, OverflowError) as e:
             self.close()
             raise DemoFileError(f"{self.path}: damaged file: {e}") from e
         lengths = np.array([e.length for e in self.episodes], dtype=np.int64)
@@ -135,13 +142,12 @@ class DemoFile:
         if _attr_str(fmt) != FORMAT:
             raise DemoFileError(f"{self.path}: format is {_attr_str(fmt)!r}, expected {FORMAT!r}")
         version = self.h5.attrs.get("format_version")
-        try:
-            self.version = int(version)
-        except (TypeError, ValueError):
-            self.version = -1
-        if self.version not in READABLE_VERSIONS or float(version) != self.version:
+        # an integer, stored as one: "2" (a string) and True (a bool) are not versions
+        integer = isinstance(version, (int, np.integer)) and not isinstance(version, bool)
+        self.version = int(version) if integer else -1
+        if self.version not in READABLE_VERSIONS:
             raise DemoFileError(
-                f"{self.path}: format_version {version} is not supported (this tool reads "
+                f"{self.path}: format_version {_shown(version)} is not supported (this tool reads "
                 f"versions {', '.join(map(str, READABLE_VERSIONS))})"
             )
         try:
@@ -157,6 +163,12 @@ class DemoFile:
                 suffix = name[len(EPISODE_PREFIX) :]
                 if not suffix.isdigit():
                     raise DemoFileError(f"{self.path}: unexpected group name {name!r}")
+                if str(int(suffix)) != suffix:  # one spelling per id (episode_2, not _02)
+                    why = f"{name}: name should be {EPISODE_PREFIX}{int(suffix)}"
+                    if self._strict:
+                        raise DemoFileError(f"{self.path}: {why}")
+                    self.damaged[name] = why
+                    continue
                 names.append((int(suffix), name))
         return [n for _, n in sorted(names)]
 

@@ -14,6 +14,7 @@ import math
 import os
 from collections import Counter
 from dataclasses import asdict, dataclass, field
+from datetime import datetime
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -158,13 +159,38 @@ def read_error(e: BaseException) -> str:
     return text
 
 
+def _is_number(value: Any) -> bool:
+    """A real number stored as one: not a bool, a string or an array."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    )
+
+
+def _is_integer(value: Any) -> bool:
+    """An integer stored as one, or as a finite float with no fraction."""
+    if not _is_number(value):
+        return False
+    return isinstance(value, (int, np.integer)) or (
+        math.isfinite(float(value)) and float(value).is_integer()
+    )
+
+
 def _is_seed(value: Any) -> bool:
     """An integer (stored as one, or as a float with no fraction) in SEED_RANGE."""
-    if not isinstance(value, (int, np.integer)):
-        value = float(value)
-        if not value.is_integer():
-            return False
-    return SEED_RANGE[0] <= int(value) <= SEED_RANGE[1]
+    return _is_integer(value) and SEED_RANGE[0] <= int(value) <= SEED_RANGE[1]
+
+
+def _is_time(value: Any) -> bool:
+    """An ISO-8601 time, or empty (an import that does not know it)."""
+    if not isinstance(value, str):
+        return False
+    try:
+        return value == "" or bool(datetime.fromisoformat(value))
+    except ValueError:
+        return False
+
+
+STRING_ATTRS = ("settings", "source", "end_reason", "meta")  # start_time: _is_time
 
 
 def _first(mask: np.ndarray) -> int:
@@ -173,6 +199,11 @@ def _first(mask: np.ndarray) -> int:
 
 def _attr(value: Any) -> Any:
     return value.decode() if isinstance(value, bytes) else value
+
+
+def _shown(value: Any) -> str:
+    """An attribute's value as messages show it (a numpy scalar as its plain value)."""
+    return repr(_attr(value.item() if isinstance(value, np.generic) else value))
 
 
 class _Checker:
@@ -254,8 +285,13 @@ class _Checker:
         if not isinstance(g, h5py.Group):
             self.add(name, "group", "is a dataset, expected a group")
             return
-        if not name[len(EPISODE_PREFIX) :].isdigit():
+        suffix = name[len(EPISODE_PREFIX) :]
+        if not suffix.isdigit():
             self.add(name, "group", f"name should be {EPISODE_PREFIX}<number>")
+        elif str(int(suffix)) != suffix:  # one spelling per id: episode_2, never episode_02
+            canonical = f"{EPISODE_PREFIX}{int(suffix)}"
+            also = f" ({canonical} is in the file too)" if canonical in self.demos.h5 else ""
+            self.add(name, "group", f"name should be {canonical}, without leading zeros{also}")
         start = len(self.report.problems)
         self.digest_problems = []
         settings = self.attributes(name, g)
@@ -277,17 +313,20 @@ class _Checker:
         for key in OPTIONAL_ATTRS:
             if key not in a:
                 self.add(name, key, "attribute missing", "warning")
+        for key in STRING_ATTRS:
+            if key in a and not isinstance(a[key], (str, bytes)):
+                self.add(name, key, f"{_shown(a[key])} is not a string")
         settings = self.settings
-        if "settings" in a:
+        if "settings" in a and isinstance(a["settings"], (str, bytes)):
             try:
                 settings = EnvSettings.from_json(str(_attr(a["settings"])))
             except (ValueError, TypeError) as e:
-                self.add(name, "settings", f"not valid settings JSON: {e}")
+                self.add(name, "settings", f"not valid settings: {e}")
             else:
                 diff = settings.differences(self.settings)
                 if diff:
                     self.add(name, "settings", f"differ from the file's ({'; '.join(diff)})")
-        if "source" in a:
+        if "source" in a and isinstance(a["source"], (str, bytes)):
             src = str(_attr(a["source"]))
             prefixed = [p for p in SOURCE_PREFIXES if p.endswith(":")]
             if not (
@@ -297,16 +336,17 @@ class _Checker:
                 self.add(
                     name, "source", f"{src!r} is not human-keyboard, policy:<name> or import:<fmt>"
                 )
-        if "end_reason" in a:
+        if "end_reason" in a and isinstance(a["end_reason"], (str, bytes)):
             reason = str(_attr(a["end_reason"]))
             if reason not in END_REASONS:
                 self.add(name, "end_reason", f"{reason!r} is not one of {', '.join(END_REASONS)}")
         for key, check, what in (
             ("seed", _is_seed, f"an integer in {SEED_RANGE[0]}..{SEED_RANGE[1]}"),
-            ("length", lambda v: float(v) == int(v) and int(v) >= 1, "a positive integer"),
-            ("score", lambda v: math.isfinite(float(v)), "a finite number"),
-            ("duration_s", lambda v: math.isfinite(float(v)) and float(v) >= 0, "a number >= 0"),
-            ("speed", lambda v: math.isfinite(float(v)) and float(v) > 0, "a number > 0"),
+            ("length", lambda v: _is_integer(v) and int(v) >= 0, "an integer >= 0"),  # 0: below
+            ("score", lambda v: _is_number(v) and math.isfinite(v), "a finite number"),
+            ("duration_s", lambda v: _is_number(v) and 0 <= v < math.inf, "a number >= 0"),
+            ("speed", lambda v: _is_number(v) and 0 < v < math.inf, "a number > 0"),
+            ("start_time", _is_time, "an ISO-8601 time"),
         ):
             if key in a:
                 try:
@@ -314,8 +354,8 @@ class _Checker:
                 except (TypeError, ValueError, OverflowError):
                     good = False
                 if not good:
-                    self.add(name, key, f"{_attr(a[key])!r} is not {what}")
-        if "meta" in a:
+                    self.add(name, key, f"{_shown(a[key])} is not {what}")
+        if "meta" in a and isinstance(a["meta"], (str, bytes)):
             try:
                 meta = json.loads(str(_attr(a["meta"])))
             except ValueError:
@@ -385,8 +425,8 @@ class _Checker:
         votes = list(lengths.values()) + [r - 1 for r in frame_rows.values()]
         length_attr = g.attrs.get("length")
         try:
-            attr_n = int(_attr(length_attr)) if length_attr is not None else None
-        except (TypeError, ValueError):
+            attr_n = int(_attr(length_attr)) if _is_integer(length_attr) else None
+        except (TypeError, ValueError, OverflowError):
             attr_n = None
         if attr_n is not None:
             votes.append(attr_n)
@@ -403,8 +443,8 @@ class _Checker:
         if attr_n is not None and attr_n != n:
             self.add(name, "length", f"attribute says {attr_n}, the datasets have {n} steps")
         if n < 1:
-            self.add(name, "length", "an episode needs at least one step")
-            good.clear()
+            self.add(name, "length", "the episode has no steps; an episode needs at least one")
+            return n, set()  # nothing to read
         for key in frame_rows:
             if self.frames:
                 self.read_frames(name, g, key)
@@ -422,7 +462,7 @@ class _Checker:
         """Read every chunk of a frame dataset: report the chunks that cannot be read (a
         checksum or decompression failure) and non-finite vector observations."""
         d = g[key]
-        rows = d.chunks[0] if d.chunks else d.shape[0]
+        rows = max(1, d.chunks[0] if d.chunks else d.shape[0])
         step = rows * FRAME_BLOCK_CHUNKS
         bad: list[tuple[int, str]] = []
         non_finite = None

@@ -1,0 +1,159 @@
+"""The remaining cases of issue 20: each bad settings record, attribute, flag and run file gets
+one line naming the file (with episode and field) or the flag, a non-zero exit code, no
+traceback, and nothing written."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from click.testing import CliRunner, Result
+from synthetic import reseal, synthetic_episode, write_synthetic
+
+from cli import main
+
+
+def sha256(path: Path) -> str | None:
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+
+
+def run(*args: str) -> Result:
+    result = CliRunner().invoke(main, list(args))
+    assert "Traceback" not in result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
+    return result
+
+
+def error_lines(result: Result) -> list[str]:
+    return [line for line in result.output.splitlines() if line.startswith("Error:")]
+
+
+@pytest.fixture(scope="module")
+def honest(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    eps = [synthetic_episode(5, seed=s) for s in range(3)]
+    return write_synthetic(tmp_path_factory.mktemp("honest") / "demos.h5", eps)
+
+
+# --- 1. settings and attributes ----------------------------------------------------------------
+def settings(**changes: object) -> Callable[[h5py.File], None]:
+    """Change the settings record of the file and of every episode."""
+
+    def edit(f: h5py.File) -> None:
+        for holder in (f, *(g for name, g in f.items() if name.startswith("episode_"))):
+            record = json.loads(holder.attrs["settings"])
+            record.update(changes)
+            holder.attrs["settings"] = json.dumps(record, sort_keys=True)
+
+    return edit
+
+
+def attr(name: str, value: object, episode: str = "episode_1") -> Callable[[h5py.File], None]:
+    return lambda f: f[episode].attrs.__setitem__(name, value)
+
+
+def zero_steps(f: h5py.File) -> None:
+    g = f["episode_1"]
+    for key in list(g):
+        d = g[key]
+        dtype, shape = d.dtype, (0, *d.shape[1:])
+        del g[key]
+        g[key] = np.zeros(shape, dtype)  # contiguous, no rows: nothing to read
+    g.attrs["length"] = 0
+    g.attrs["score"] = 0.0
+
+
+ROOT = "root attribute 'settings' is invalid: "
+# case: (edit, what the one line of inspect and of train says after "Error: FILE: ")
+FILE_CASES: dict[str, tuple[Callable[[h5py.File], None], str]] = {
+    "frame_skip 0": (settings(frame_skip=0), ROOT + "frame_skip: 0 is not in 1..1000"),
+    "frame_skip true": (settings(frame_skip=True), ROOT + "frame_skip: True is not an integer"),
+    "frame_skip '4'": (settings(frame_skip="4"), ROOT + "frame_skip: '4' is not an integer"),
+    "sticky 2.0": (
+        settings(repeat_action_probability=2.0),
+        ROOT + "repeat_action_probability: 2.0 is not in 0.0..1.0",
+    ),
+    "sticky nan": (
+        settings(repeat_action_probability=float("nan")),
+        ROOT + "repeat_action_probability: nan is not a finite number",
+    ),
+    "max frames -1": (
+        settings(max_episode_frames=-1),
+        ROOT + "max_episode_frames: -1 is not in 0..2147483647",
+    ),
+    "noop_max 2.5": (settings(noop_max=2.5), ROOT + "noop_max: 2.5 is not an integer"),
+    "grayscale 1": (settings(grayscale=1), ROOT + "grayscale: 1 is not true or false"),
+    "unknown game": (settings(game="nosuchgame"), ROOT + "game: 'nosuchgame' is not an ALE game"),
+    "game a number": (settings(game=5), ROOT + "game: 5 is not a string"),
+    "game null": (settings(game=None), ROOT + "game: None is not a string"),
+    "kind gym, atari game": (
+        settings(kind="gym"),
+        ROOT + "game: 'breakout' is not a registered gymnasium id (an Atari game: kind atari)",
+    ),
+    "kind foo": (settings(kind="foo"), ROOT + "kind: 'foo' is not one of atari, gym"),
+    "format_version '2'": (
+        lambda f: f.attrs.__setitem__("format_version", "2"),
+        "format_version '2' is not supported",
+    ),
+    "format_version true": (
+        lambda f: f.attrs.__setitem__("format_version", True),
+        "format_version True is not supported",
+    ),
+    "seed inf": (attr("seed", np.inf), "episode_1: seed: inf is not an integer in -1.."),
+    "seed true": (attr("seed", True), "episode_1: seed: True is not an integer in -1.."),
+    "seed '5'": (attr("seed", "5"), "episode_1: seed: '5' is not an integer in -1.."),
+    "length inf": (attr("length", np.inf), "episode_1: length: inf is not an integer >= 0"),
+    "length true": (attr("length", True), "episode_1: length: True is not an integer >= 0"),
+    "score '0'": (attr("score", "0"), "episode_1: score: '0' is not a finite number"),
+    "speed false": (attr("speed", False), "episode_1: speed: False is not a number > 0"),
+    "duration '1'": (attr("duration_s", "1"), "episode_1: duration_s: '1' is not a number >= 0"),
+    "source 3": (attr("source", 3), "episode_1: source: 3 is not a string"),
+    "start_time 'soon'": (
+        attr("start_time", "soon"),
+        "episode_1: start_time: 'soon' is not an ISO-8601 time",
+    ),
+    "episode settings frame_skip 0": (
+        lambda f: f["episode_1"].attrs.__setitem__(
+            "settings", f.attrs["settings"].replace('"frame_skip": 4', '"frame_skip": 0')
+        ),
+        "episode_1: settings: not valid settings: frame_skip: 0 is not in 1..1000",
+    ),
+    "episode_1 and episode_01": (
+        lambda f: f.copy(f["episode_1"], "episode_01"),
+        "episode_01: group: name should be episode_1, without leading zeros (episode_1 is in "
+        "the file too)",
+    ),
+    "zero steps": (  # was `range() arg 3 must not be zero`
+        zero_steps,
+        "episode_1: observations: 0 rows, expected 1 (steps + 1)\n"
+        "episode_1: length: the episode has no steps; an episode needs at least one",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(FILE_CASES))
+def test_bad_settings_and_attributes_get_one_line(case: str, honest: Path, tmp_path: Path) -> None:
+    edit, words = FILE_CASES[case]
+    path = tmp_path / "demos.h5"
+    shutil.copy(honest, path)
+    with h5py.File(path, "a") as f:
+        edit(f)
+    reseal(path)  # consistent digests: the check of the value itself must catch it
+    before = sha256(path)
+    for args in (["inspect", str(path), "--quick"], ["inspect", str(path), "--json"]):
+        result = run(*args)
+        assert result.exit_code == 1
+        lines = error_lines(result)
+        for k, expected in enumerate(words.splitlines()):  # inspect lists every problem
+            assert lines[k].startswith(f"Error: {path}: {expected}"), (case, lines)
+    out = tmp_path / "run"
+    result = run("train", "--demos", str(path), "--out", str(out), "--quiet")
+    assert result.exit_code == 1
+    line = error_lines(result)[0].replace(f"{path}: file: ", f"{path}: ")  # validate's field
+    assert line.startswith(f"Error: {path}: {words.splitlines()[0]}"), result.output
+    assert not out.exists() and sha256(path) == before
