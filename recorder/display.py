@@ -17,7 +17,7 @@ import ctypes
 import os
 import sys
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
@@ -35,6 +35,9 @@ TEXT = (230, 230, 230)
 DIM = (150, 150, 150)
 RED = (230, 30, 30)
 AMBER = (240, 180, 40)
+# The HUD's status line takes the font size that fits its text with this action in it, so the
+# size does not change as the action does (the longest of ALE's 18 names).
+WIDEST_ACTION = "DOWNRIGHTFIRE"
 
 
 class NoDisplayError(RuntimeError):
@@ -272,10 +275,25 @@ class Display:
             self._rendered[key] = [font.render(line, True, color) for line in lines]
         return self._rendered[key]
 
+    def _status(self, hud: Hud, width: int) -> list[pygame.Surface]:
+        """The status line at the size that fits it with WIDEST_ACTION as its action (one size
+        whatever the action), shrunk or wrapped further only when even that does not fit."""
+        text = hud.text()
+        widest = replace(hud, action=max(hud.action, WIDEST_ACTION, key=len)) if hud.action else hud
+        key = (text, widest.text(), width)
+        if key not in self._rendered:
+            font, lines = self.fonts.fit(widest.text(), width)
+            if len(lines) > 1 or font.size(text)[0] > width:
+                return self._text(text, width, TEXT)
+            if len(self._rendered) > 64:
+                self._rendered.clear()
+            self._rendered[key] = [font.render(text, True, TEXT)]
+        return self._rendered[key]
+
     def _hud(self, hud: Hud) -> pygame.Rect:
         """Draw the HUD bar; the area it covered (more than the bar when the message wraps)."""
         width = self.screen.get_width()
-        status = self._text(hud.text(), max(1, width - 32), TEXT)
+        status = self._status(hud, max(1, width - 32))
         pygame.draw.rect(self.screen, BACKGROUND, (0, 0, width, HUD_HEIGHT))
         if hud.recording:
             pygame.draw.circle(self.screen, RED, (14, HUD_ROW // 2), 7)

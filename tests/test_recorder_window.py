@@ -10,7 +10,7 @@ from test_recorder import Script, recorder, tap
 import datasets.writer
 from datasets.reader import DemoFile
 from recorder import display as display_module
-from recorder.display import HUD_HEIGHT, Display, fit_zoom
+from recorder.display import HUD_HEIGHT, Display, Hud, fit_zoom
 
 ATARI = (210, 160)
 
@@ -85,3 +85,16 @@ def test_the_starting_overlay_does_not_show_the_last_episodes_lives(tmp_path):
     with DemoFile(out) as demos:
         assert demos.load(0).lives[-1] < 5  # the first episode lost some
     assert seen == [("starting", None), ("playing", 5)]
+
+
+@pytest.mark.parametrize("zoom", [2, 3])
+def test_the_status_line_keeps_one_font_size_whatever_the_action(zoom):
+    d = Display("t", ATARI, zoom=zoom)
+    width = d.screen.get_width() - 32
+    heights = {
+        action: d._status(Hud("Breakout", step=123, lives=5, action=action, rate=15), width)[0]
+        .get_height()
+        for action in ("NOOP", "FIRE", "UPRIGHTFIRE", "DOWNRIGHTFIRE")
+    }
+    assert len(set(heights.values())) == 1, heights
+    d.close()
