@@ -18,6 +18,7 @@ import os
 import sys
 import tempfile
 from dataclasses import dataclass, replace
+from typing import Any
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
@@ -27,6 +28,7 @@ import pygame  # noqa: E402
 HUD_ROW = 24  # one line of HUD text
 HUD_HEIGHT = 2 * HUD_ROW  # status line and message line
 HUD_FONT_PX, TITLE_FONT_PX, MIN_FONT_PX = 22, 36, 12
+BODY_MIN_PX = 16  # a text screen's lines: wrapped rather than smaller than this
 # Left free on the screen for a window's title bar and a desktop panel.
 SCREEN_MARGIN = (20, 80)
 NO_WINDOW_DRIVERS = ("offscreen", "dummy")
@@ -183,13 +185,15 @@ class Fonts:
             self._fonts[px] = pygame.font.Font(None, px)
         return self._fonts[px]
 
-    def fit(self, text: str, width: int, px: int = HUD_FONT_PX) -> tuple[pygame.font.Font, list]:
-        """(font, lines): the largest size down to MIN_FONT_PX at which `text` fits `width`
-        on one line; below that, `text` wrapped into lines at MIN_FONT_PX."""
-        for size in range(px, MIN_FONT_PX - 1, -1):
+    def fit(
+        self, text: str, width: int, px: int = HUD_FONT_PX, least: int = MIN_FONT_PX
+    ) -> tuple[pygame.font.Font, list]:
+        """(font, lines): the largest size from `px` down to `least` at which `text` fits
+        `width` on one line; below that, `text` wrapped into lines at `least`."""
+        for size in range(px, least - 1, -1):
             if self.get(size).size(text)[0] <= width:
                 return self.get(size), [text]
-        font, lines, line = self.get(MIN_FONT_PX), [], ""
+        font, lines, line = self.get(least), [], ""
         for word in text.split(" "):
             candidate = f"{line} {word}" if line else word
             if line and font.size(candidate)[0] > width:
@@ -233,7 +237,7 @@ class Display:
         self.screen = pygame.display.set_mode(self.size, pygame.RESIZABLE)
         pygame.display.set_caption(title)
         self._last: np.ndarray | None = None
-        self._rendered: dict[tuple, list[pygame.Surface]] = {}
+        self._rendered: dict[tuple, Any] = {}  # rendered lines, and text screens' sizes
         self._scaled: pygame.Surface | None = None
         self._whole = True  # the next draw sends the whole window (not only what changed)
         self._hud_key: tuple | None = None  # what the HUD bar on screen shows
@@ -264,14 +268,20 @@ class Display:
         return pygame.Rect((sw - w) // 2, HUD_HEIGHT + (avail_h - h) // 2, w, h)
 
     def _text(
-        self, text: str, width: int, color: tuple[int, int, int], px: int = HUD_FONT_PX
+        self,
+        text: str,
+        width: int,
+        color: tuple[int, int, int],
+        px: int = HUD_FONT_PX,
+        least: int = MIN_FONT_PX,
     ) -> list[pygame.Surface]:
-        """`text` rendered to fit `width`, one surface a line (cached: drawn every frame)."""
-        key = (text, width, color, px)
+        """`text` rendered to fit `width` (`Fonts.fit`), one surface a line (cached: drawn
+        every frame)."""
+        key = (text, width, color, px, least)
         if key not in self._rendered:
             if len(self._rendered) > 64:
                 self._rendered.clear()
-            font, lines = self.fonts.fit(text, width, px)
+            font, lines = self.fonts.fit(text, width, px, least)
             self._rendered[key] = [font.render(line, True, color) for line in lines]
         return self._rendered[key]
 
@@ -360,10 +370,25 @@ class Display:
             self.screen.blit(surface, (16, y))
             y += surface.get_height()
         y += 8
+        px = self._body_px(tuple(lines), width)
         for line in lines:
-            for surface in self._text(line, width, DIM if line.startswith("  ") else TEXT):
+            color = DIM if line.startswith("  ") else TEXT
+            for surface in self._text(line, width, color, px, least=px):
                 self.screen.blit(surface, (16, y))
                 y += surface.get_height()
+
+    def _body_px(self, lines: tuple[str, ...], width: int) -> int:
+        """One font size for all of a text screen's lines: the largest at which each fits
+        `width`, but not under BODY_MIN_PX (lines longer than that are wrapped at it)."""
+        key = ("px", lines, width)
+        if key not in self._rendered:
+            fits = [
+                next((px for px in range(HUD_FONT_PX, BODY_MIN_PX, -1)
+                      if self.fonts.get(px).size(line)[0] <= width), BODY_MIN_PX)
+                for line in lines
+            ]  # fmt: skip
+            self._rendered[key] = min(fits, default=HUD_FONT_PX)
+        return self._rendered[key]
 
     def text_screen(self, title: str, lines: list[str], hud: Hud | None = None) -> None:
         """A full-window page of text (the start screen)."""

@@ -10,7 +10,7 @@ from test_recorder import Script, recorder, tap
 import datasets.writer
 from datasets.reader import DemoFile
 from recorder import display as display_module
-from recorder.display import HUD_HEIGHT, Display, Hud, fit_zoom
+from recorder.display import BODY_MIN_PX, HUD_HEIGHT, Display, Hud, fit_zoom
 
 ATARI = (210, 160)
 
@@ -97,4 +97,21 @@ def test_the_status_line_keeps_one_font_size_whatever_the_action(zoom):
         for action in ("NOOP", "FIRE", "UPRIGHTFIRE", "DOWNRIGHTFIRE")
     }
     assert len(set(heights.values())) == 1, heights
+    d.close()
+
+
+def test_a_text_screen_has_one_font_size_for_its_lines():
+    """The largest size at which every line fits, or BODY_MIN_PX with the longer ones
+    wrapped rather than all of them shrunk."""
+    d = Display("t", ATARI, zoom=2)
+    width = d.screen.get_width() - 32
+    lines = ["Keys:", "  arrows / WASD: move, space: fire", "Recording to demos.h5 (a new file).",
+             "Press Enter or space to start, Esc to quit."]  # fmt: skip
+    px = d._body_px(tuple(lines), width)
+    assert BODY_MIN_PX <= px and all(d.fonts.get(px).size(x)[0] <= width for x in lines)
+    assert d.fonts.get(px + 1).size(max(lines, key=len))[0] > width  # the largest that fits
+    long = [*lines, "Recording to demos.h5 (episode 12 on), which the others record into too."]
+    assert d._body_px(tuple(long), width) == BODY_MIN_PX
+    wrapped = d._text(long[-1], width, (0, 0, 0), BODY_MIN_PX, least=BODY_MIN_PX)
+    assert len(wrapped) > 1 and all(s.get_width() <= width for s in wrapped)
     d.close()
