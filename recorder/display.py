@@ -32,6 +32,9 @@ BODY_MIN_PX = 16  # a text screen's lines: wrapped rather than smaller than this
 # Left free on the screen for a window's title bar and a desktop panel.
 SCREEN_MARGIN = (20, 80)
 NO_WINDOW_DRIVERS = ("offscreen", "dummy")
+# On a remote X display (ssh -X: DISPLAY=localhost:10.0) every frame drawn crosses the network:
+# the default zoom is at most this.
+REMOTE_ZOOM = 2
 BACKGROUND = (0, 0, 0)
 TEXT = (230, 230, 230)
 DIM = (150, 150, 150)
@@ -126,8 +129,9 @@ def open_video() -> str:
         why = f"DISPLAY={display} cannot be opened" if display else "DISPLAY is not set"
         raise NoDisplayError(
             f"no display for the game window ({why}; SDL would fall back to its {driver} "
-            "driver and show nothing): play where there is a screen (ssh -X for a remote "
-            "machine), or record a policy without a window: --policy ... --headless"
+            "driver and show nothing): play where there is a screen (ssh -X or -Y -C from a "
+            "remote machine works, slower), or record a policy without a window: --policy ... "
+            "--headless"
         )
     raise NoDisplayError(f"cannot open the game window ({failed})")
 
@@ -143,6 +147,13 @@ def fit_zoom(frame_shape: tuple[int, int], screen_size: tuple[int, int]) -> floa
     room_h = screen_size[1] - SCREEN_MARGIN[1] - HUD_HEIGHT
     best = min(room_w / w, room_h / h)
     return float(max(1, int(best))) if best >= 1 else max(best, 0.1)
+
+
+def remote_display(display: str | None) -> bool:
+    """Whether an X DISPLAY names another host ("localhost:10.0" as ssh -X sets, "host:0"),
+    not this machine's own server (":0", "unix:0")."""
+    host = (display or "").rpartition(":")[0]
+    return host not in ("", "unix") and not host.startswith("/")
 
 
 @dataclass
@@ -207,8 +218,9 @@ class Fonts:
 class Display:
     """A resizable window showing RGB frames scaled by `zoom` (None: fit the screen), a HUD
     bar on top. `size` is the window's size at start. A zoom too large for the screen is
-    brought down to the one that fits, and `warning` says so ("" otherwise); drivers without
-    a screen (dummy) take any zoom."""
+    brought down to the one that fits, and on a remote X display the default is at most
+    REMOTE_ZOOM; `warning` says so ("" otherwise). Drivers without a screen (dummy) take any
+    zoom."""
 
     def __init__(self, title: str, frame_shape: tuple[int, int], zoom: float | None = None):
         if zoom is not None and zoom <= 0:
@@ -221,6 +233,13 @@ class Display:
         self.warning = ""
         if zoom is None:
             zoom = fits
+            display = os.environ.get("DISPLAY")
+            if driver == "x11" and remote_display(display) and zoom > REMOTE_ZOOM:
+                zoom = REMOTE_ZOOM
+                self.warning = (
+                    f"remote display (DISPLAY={display}): zoom {zoom}, as every frame drawn "
+                    "crosses the network (--zoom to choose)"
+                )
         elif zoom > fits and driver not in NO_WINDOW_DRIVERS:
             self.warning = (
                 f"--zoom {zoom:g} does not fit the {desktop[0]}x{desktop[1]} screen (the window "

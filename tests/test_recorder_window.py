@@ -10,7 +10,7 @@ from test_recorder import Script, recorder, tap
 import datasets.writer
 from datasets.reader import DemoFile
 from recorder import display as display_module
-from recorder.display import BODY_MIN_PX, HUD_HEIGHT, Display, Hud, fit_zoom
+from recorder.display import BODY_MIN_PX, HUD_HEIGHT, Display, Hud, fit_zoom, remote_display
 
 ATARI = (210, 160)
 
@@ -114,4 +114,33 @@ def test_a_text_screen_has_one_font_size_for_its_lines():
     assert d._body_px(tuple(long), width) == BODY_MIN_PX
     wrapped = d._text(long[-1], width, (0, 0, 0), BODY_MIN_PX, least=BODY_MIN_PX)
     assert len(wrapped) > 1 and all(s.get_width() <= width for s in wrapped)
+    d.close()
+
+
+@pytest.mark.parametrize(
+    "display, remote",
+    [(":0", False), (":1.0", False), ("unix:0", False), ("/tmp/launch-x/org.x:0", False),
+     ("localhost:10.0", True), ("workstation:0", True), (None, False)],
+)  # fmt: skip
+def test_remote_displays_are_told_apart(display, remote):
+    assert remote_display(display) is remote
+
+
+def test_a_remote_display_gets_a_smaller_default_zoom(monkeypatch):
+    def x11() -> str:
+        pygame.display.init()
+        return "x11"
+
+    monkeypatch.setattr(display_module, "open_video", x11)
+    monkeypatch.setenv("DISPLAY", "localhost:10.0")
+    pygame.display.init()
+    fits = fit_zoom(ATARI, pygame.display.get_desktop_sizes()[0])
+    d = Display("t", ATARI)
+    assert d.zoom == min(fits, 2)
+    if fits > 2:
+        assert d.warning == ("remote display (DISPLAY=localhost:10.0): zoom 2, as every frame "
+                             "drawn crosses the network (--zoom to choose)")  # fmt: skip
+    d.close()
+    d = Display("t", ATARI, zoom=3)  # asked for: kept, when it fits
+    assert d.zoom == min(3, fits)
     d.close()
