@@ -26,6 +26,14 @@ REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "data" / "sample_demos.h5"
 
 
+def rows(path: Path) -> list[dict[str, str]]:
+    """The rows of a CSV file of a run directory (metrics.csv, episodes.csv, evals.csv)."""
+    import csv
+
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
 def write_demos(
     path: Path,
     game: str = "breakout",

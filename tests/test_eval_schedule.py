@@ -3,13 +3,12 @@ that it leaves training bit for bit unchanged, and that a resume neither loses n
 
 from __future__ import annotations
 
-import csv
 import signal
 from pathlib import Path
 
 import pytest
 import torch
-from conftest import write_demos
+from conftest import rows, write_demos
 
 from dqfd.config import Config, preset
 from dqfd.evaluate import evaluate
@@ -23,11 +22,6 @@ TINY = dict(pretrain_updates=30, steps=50, target_update=25, log_every=10, lr=1e
 def demos(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("demos") / "cartpole.h5"
     return write_demos(path, "CartPole-v1", 2, max_steps=100, scripted="cartpole")
-
-
-def rows(path: Path) -> list[dict[str, str]]:
-    with path.open() as f:
-        return list(csv.DictReader(f))
 
 
 def online(run: Path) -> dict[str, torch.Tensor]:
@@ -101,7 +95,7 @@ def test_a_crash_between_checkpoint_and_evaluation_redoes_that_evaluation(demos,
 
 def test_schedule_fields_are_checked():
     for bad in ({"eval_every": -1}, {"eval_games": 0}, {"eval_max_steps": -5}):
-        with pytest.raises(ValueError, match=next(iter(bad))):
+        with pytest.raises(ValueError, match="--" + next(iter(bad)).replace("_", "-")):
             Config(**bad)
 
 

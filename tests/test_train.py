@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 import signal
 from pathlib import Path
@@ -11,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
-from conftest import write_demos
+from conftest import rows, write_demos
 
 from cli import main
 from datasets.env import settings_for
@@ -28,11 +27,6 @@ TINY = dict(pretrain_updates=40, steps=120, target_update=25, log_every=10, lr=1
 def cartpole_demos(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("demos") / "cartpole.h5"
     return write_demos(path, "CartPole-v1", 3, max_steps=150, scripted="cartpole")
-
-
-def rows(path: Path) -> list[dict[str, str]]:
-    with path.open() as f:
-        return list(csv.DictReader(f))
 
 
 def weights(run: Path) -> dict[str, torch.Tensor]:
