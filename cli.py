@@ -653,10 +653,19 @@ def train(
     steps with one prioritized update each. Ctrl-C writes a checkpoint; --resume RUN_DIR
     continues it, and --resume RUN_DIR --steps N trains a run on to N steps.
     """
+    import os
+
     import torch
 
     from dqfd.device import resolve_device
 
+    cores = len(os.sched_getaffinity(0))
+    if threads > cores:  # more threads than cores only slow every update down
+        raise click.BadParameter(
+            f"{threads} is more than the {cores} CPU core{'s' * (cores != 1)} this process "
+            "may use",
+            param_hint="'--threads'",
+        )
     torch.set_num_threads(threads)
     overrides = {k: v for k, v in fields.items() if v is not None}
     if bf16_alias:  # the flag before --precision existed
@@ -720,7 +729,7 @@ def train(
 @click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
 @click.option(
     "--eps",
-    type=click.FloatRange(0, 1),
+    type=FiniteRange(0.0, 1.0, "an epsilon from 0 to 1"),
     help="Evaluation epsilon. Default: the run's eval_eps (the paper's 0.001 unless changed).",
 )
 @click.option(

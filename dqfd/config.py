@@ -18,6 +18,13 @@ SUPERVISED_KINDS = ("margin", "cross_entropy")
 TD_KINDS = ("huber", "mse")
 PRECISIONS = ("auto", "fp32", "bf16")
 INITS = ("auto", "he", "torch")  # dqfd.network.initialize
+LOSS_WEIGHTS = ("lambda_dq", "lambda_nstep", "lambda_supervised", "lambda_l2")
+SEED_MAX = 2**63 - 1  # torch.manual_seed and numpy's SeedSequence take any seed up to here
+
+
+def flag(name: str) -> str:
+    """The command-line flag of a Config field: lambda_l2 -> --lambda-l2."""
+    return "--" + name.replace("_", "-")
 
 
 @dataclass(frozen=True)
@@ -76,19 +83,24 @@ class Config:
     game: str = ""  # environment when no demo file is given (PDD DQN)
 
     def __post_init__(self) -> None:
+        problems = self.problems()
+        if problems:
+            raise ValueError("invalid config: " + "; ".join(problems))
+
+    def problems(self) -> list[str]:
+        """Every field out of its range, each named as its flag (`--lambda-l2 must be >= 0`),
+        so that the command line, a preset and a config.json are checked alike."""
         problems = [
-            f"{f.name} must be a finite number, got {getattr(self, f.name)}"
+            f"{flag(f.name)} must be a finite number, got {getattr(self, f.name)}"
             for f in fields(self)
             if isinstance(getattr(self, f.name), float) and not math.isfinite(getattr(self, f.name))
         ]
-        if self.supervised not in SUPERVISED_KINDS:
-            problems.append(f"supervised must be one of {', '.join(SUPERVISED_KINDS)}")
-        if self.td_loss not in TD_KINDS:
-            problems.append(f"td_loss must be one of {', '.join(TD_KINDS)}")
-        if self.init not in INITS:
-            problems.append(f"init must be one of {', '.join(INITS)}")
-        if self.precision not in PRECISIONS:
-            problems.append(f"precision must be one of {', '.join(PRECISIONS)}")
+        if problems:
+            return problems  # the range checks below assume finite numbers
+        for name, kinds in (("supervised", SUPERVISED_KINDS), ("td_loss", TD_KINDS),
+                            ("init", INITS), ("precision", PRECISIONS)):  # fmt: skip
+            if getattr(self, name) not in kinds:
+                problems.append(f"{flag(name)} must be one of {', '.join(kinds)}")
         for name in (
             "n_step",
             "batch_size",
@@ -97,26 +109,37 @@ class Config:
             "log_every",
             "replay_threads",
             "eval_games",
+            "replay_capacity",
+            "mlp_hidden",
+            "mlp_layers",
         ):
             if getattr(self, name) < 1:
-                problems.append(f"{name} must be >= 1")
+                problems.append(f"{flag(name)} must be >= 1, got {getattr(self, name)}")
         for name in ("pretrain_updates", "steps", "learning_starts", "checkpoint_every",
-                     "eval_every", "eval_max_steps"):  # fmt: skip
+                     "eval_every", "eval_max_steps", *LOSS_WEIGHTS, "margin", "grad_clip",
+                     "alpha", "eps_demo", "eps_agent"):  # fmt: skip
             if getattr(self, name) < 0:
-                problems.append(f"{name} must be >= 0")
-        if self.replay_capacity < 1:
-            problems.append("replay_capacity must be >= 1")
+                problems.append(f"{flag(name)} must be >= 0, got {getattr(self, name)}")
+        if not 0 <= self.seed <= SEED_MAX:
+            problems.append(f"{flag('seed')} must be in 0..{SEED_MAX}, got {self.seed}")
+        for name in ("lr", "adam_eps"):
+            if getattr(self, name) <= 0:
+                problems.append(f"{flag(name)} must be > 0, got {getattr(self, name)}")
+        if all(getattr(self, name) == 0 for name in LOSS_WEIGHTS):
+            problems.append(
+                f"{', '.join(map(flag, LOSS_WEIGHTS))} are all 0: the loss would be 0 and "
+                "nothing would be learned"
+            )
         if not 0.0 < self.gamma <= 1.0:  # the replay's n-step returns need gamma > 0
-            problems.append("gamma must be in (0, 1]")
+            problems.append(f"{flag('gamma')} must be in (0, 1]")
         if not 0.0 <= self.beta0 <= 1.0:
-            problems.append("beta0 must be in [0, 1]")
+            problems.append(f"{flag('beta0')} must be in [0, 1]")
         for name in ("explore_eps", "eval_eps"):
             if not 0.0 <= getattr(self, name) <= 1.0:
-                problems.append(f"{name} must be in [0, 1]")
+                problems.append(f"{flag(name)} must be in [0, 1]")
         if not 0 <= self.demo_per_batch <= self.batch_size:
-            problems.append("demo_per_batch must be in [0, batch_size]")
-        if problems:
-            raise ValueError("invalid config: " + "; ".join(problems))
+            problems.append(f"{flag('demo_per_batch')} must be in [0, --batch-size]")
+        return problems
 
     @property
     def needs_demos(self) -> bool:

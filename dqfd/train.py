@@ -76,6 +76,32 @@ def episode_seed(seed: int, k: int) -> int:
     return int(np.random.SeedSequence([seed, 2, k]).generate_state(1)[0])
 
 
+REPLAY_SLOT_OVERHEAD = 16 + 17  # bytes per replay slot besides its frame: record and trees
+
+
+def total_memory() -> int | None:
+    """This machine's memory and swap (MemTotal + SwapTotal), or None when unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            kb = {k: int(v.split()[0]) for k, v in (line.split(":", 1) for line in f)}
+        return (kb["MemTotal"] + kb.get("SwapTotal", 0)) * 1024
+    except (OSError, ValueError, IndexError, KeyError):
+        return None
+
+
+def check_replay_memory(cfg: Config, frame_bytes: int, demo_rows: int) -> None:
+    """ValueError naming --replay-capacity when the full buffer could never fit this machine's
+    memory (it is allocated lazily, so a smaller excess is found only as it fills)."""
+    need = (cfg.replay_capacity + demo_rows) * (frame_bytes + REPLAY_SLOT_OVERHEAD)
+    have = total_memory()
+    if have is not None and need > have:
+        raise ValueError(
+            f"--replay-capacity {cfg.replay_capacity}: the replay buffer needs "
+            f"{need / 1e9:.4g} GB when full, more than this machine's {have / 1e9:.1f} GB of "
+            "memory and swap"
+        )
+
+
 def load_demos(path: str | os.PathLike) -> tuple[EnvSettings, list[Any]]:
     """The recorded settings and every episode of a demo file."""
     from datasets.reader import DemoFile
@@ -115,6 +141,9 @@ class Trainer:
         self.frames = len(obs_shape) == 2
         stack = cfg.frame_stack if self.frames else 1
         check_batch_memory(cfg, int(np.prod(state_shape(obs_shape, stack))))  # before allocating
+        frame_bytes = int(np.prod(obs_shape)) * (1 if self.frames else 4)
+        demo_rows = sum(len(ep.observations) for ep in demo_episodes)
+        check_replay_memory(cfg, frame_bytes, demo_rows)
         self.replay = PrioritizedReplay(
             capacity=cfg.replay_capacity,
             obs_shape=obs_shape,
@@ -130,7 +159,13 @@ class Trainer:
             gather_threads=cfg.replay_threads,
         )
         if demo_episodes:
-            self.replay.add_demos(demo_episodes, reward_fn=log_reward)
+            try:
+                self.replay.add_demos(demo_episodes, reward_fn=log_reward)
+            except MemoryError:  # lazily allocated: refused by the system only here
+                raise ValueError(
+                    f"--replay-capacity {cfg.replay_capacity}: the replay buffer cannot be "
+                    "allocated (not enough memory); choose a smaller one"
+                ) from None
         self.agent = Agent(cfg, state_shape(obs_shape, stack), self.env.action_space.n, device)
         self.stack = FrameStack(stack)
         self.steps = 0
@@ -519,8 +554,8 @@ def train(
     chosen, why = resolve_precision(cfg.precision, torch.device(device), settings.kind == "atari")
     requested, cfg = cfg.precision, cfg.replace(precision=chosen)
     display = ProgressDisplay(progress)
-    display.print(_describe(cfg, settings, preset, demos, why))
     trainer = Trainer(cfg, run, settings, episodes, torch.device(device), display)
+    display.print(_describe(cfg, settings, preset, demos, why))  # after every refusal
     trainer.hook = hook
     meta = _meta(cfg, settings, None if demos is None else str(demos), preset)
     meta["precision"] = {"requested": requested, "chosen": chosen, "why": why}

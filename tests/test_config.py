@@ -69,11 +69,11 @@ def test_json_round_trip():
 @pytest.mark.parametrize(
     "bad, word",
     [
-        ({"n_step": 0}, "n_step"),
-        ({"gamma": 1.5}, "gamma"),
-        ({"supervised": "hinge"}, "supervised"),
-        ({"demo_per_batch": 33}, "demo_per_batch"),
-        ({"explore_eps": -0.1}, "explore_eps"),
+        ({"n_step": 0}, "--n-step"),  # each field named as its flag
+        ({"gamma": 1.5}, "--gamma"),
+        ({"supervised": "hinge"}, "--supervised"),
+        ({"demo_per_batch": 33}, "--demo-per-batch"),
+        ({"explore_eps": -0.1}, "--explore-eps"),
     ],
 )
 def test_bad_values_rejected(bad, word):

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -157,3 +158,66 @@ def test_bad_settings_and_attributes_get_one_line(case: str, honest: Path, tmp_p
     line = error_lines(result)[0].replace(f"{path}: file: ", f"{path}: ")  # validate's field
     assert line.startswith(f"Error: {path}: {words.splitlines()[0]}"), result.output
     assert not out.exists() and sha256(path) == before
+
+
+# --- 2. flags: one line naming the flag, before anything is written or the run header shown ---
+V1 = Path(__file__).parent / "data" / "v1_demos.h5"  # two short real Breakout episodes
+CORES = len(os.sched_getaffinity(0))
+# flags: (exit code, the one line)
+FLAG_CASES: dict[tuple[str, ...], tuple[int, str]] = {
+    ("--replay-capacity", "1000000000000"): (
+        1,
+        "Error: --replay-capacity 1000000000000: the replay buffer needs 7.089e+06 GB when full, "
+        "more than this machine's",
+    ),
+    ("--mlp-hidden", "-5"): (1, "Error: invalid config: --mlp-hidden must be >= 1, got -5"),
+    ("--mlp-layers", "0"): (1, "Error: invalid config: --mlp-layers must be >= 1, got 0"),
+    ("--lambda-dq", "0", "--lambda-nstep", "0", "--lambda-supervised", "0", "--lambda-l2", "0"): (
+        1,
+        "Error: invalid config: --lambda-dq, --lambda-nstep, --lambda-supervised, --lambda-l2 "
+        "are all 0: the loss would be 0 and nothing would be learned",
+    ),
+    ("--seed", "-1"): (
+        1,
+        "Error: invalid config: --seed must be in 0..9223372036854775807, got -1",
+    ),
+    ("--lambda-l2", "-1"): (1, "Error: invalid config: --lambda-l2 must be >= 0, got -1.0"),
+    ("--lr", "-1"): (1, "Error: invalid config: --lr must be > 0, got -1.0"),
+    ("--lr", "0"): (1, "Error: invalid config: --lr must be > 0, got 0.0"),
+    ("--margin", "-0.5"): (1, "Error: invalid config: --margin must be >= 0, got -0.5"),
+    ("--threads", str(CORES + 1)): (
+        2,
+        f"Error: Invalid value for '--threads': {CORES + 1} is more than the {CORES} CPU "
+        f"core{'s' * (CORES != 1)} this process may use",
+    ),
+}
+
+
+@pytest.mark.parametrize("flags", list(FLAG_CASES), ids=" ".join)
+def test_train_flags_get_one_line_naming_the_flag(flags: tuple[str, ...], tmp_path: Path) -> None:
+    code, words = FLAG_CASES[flags]
+    out = tmp_path / "run"
+    result = run("train", "--demos", str(V1), "--out", str(out), "--pretrain-updates", "2",
+                 "--steps", "0", *flags)  # fmt: skip
+    assert result.exit_code == code
+    lines = error_lines(result)
+    assert len(lines) == 1 and lines[0].startswith(words), result.output
+    assert "dqfd train:" not in result.output  # refused before the run header
+    assert not out.exists()
+
+
+def test_the_batch_memory_refusal_comes_before_the_run_header(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setattr("dqfd.memory.available_bytes", lambda: 8 * 10**9)
+    out = tmp_path / "run"
+    result = run("train", "--demos", str(V1), "--out", str(out), "--batch-size", "200000")
+    assert result.exit_code == 1
+    assert error_lines(result)[0].startswith("Error: --batch-size 200000: one update needs")
+    assert "dqfd train:" not in result.output and not out.exists()
+
+
+@pytest.mark.parametrize("eps", ["nan", "inf", "-0.1", "1.5"])
+def test_eval_eps_must_be_an_epsilon(eps: str, tmp_path: Path) -> None:
+    result = run("eval", str(tmp_path / "model.pt"), "--eps", eps)
+    assert result.exit_code == 2
+    assert error_lines(result) == [f"Error: Invalid value for '--eps': {eps} is not an epsilon "
+                                   "from 0 to 1"]  # fmt: skip
