@@ -678,13 +678,15 @@ def train(
         from pathlib import Path
 
         from dqfd.runlog import RunDir
-        from dqfd.train import RESUME_CHANGES, resume
+        from dqfd.train import RESUME_CHANGES, read_run_config, resume
 
         if out is not None and Path(out).resolve() != Path(resume_dir).resolve():
             raise click.ClickException(f"--out {out} and --resume {resume_dir} name different runs")
         run_dir = RunDir(resume_dir, resume=True)  # refused here if another process trains in it
-        meta = run_dir.read_config()
-        run_dir.unlock()
+        try:
+            meta = read_run_config(run_dir)
+        finally:
+            run_dir.unlock()
         if overrides.get("precision") == "auto":
             from datasets.env import EnvSettings
             from dqfd.precision import resolve_precision

@@ -168,6 +168,8 @@ class Config:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Config:
         """Parse a dict written by `to_dict`; unknown keys and wrong types are errors."""
+        if not isinstance(data, dict):
+            raise ValueError(f"config is not an object (got {type(data).__name__})")
         hints = {f.name: f.type for f in fields(cls)}
         if "bf16" in data and "precision" not in data:  # written before `precision` existed
             data = {**data, "precision": "bf16" if data["bf16"] else "fp32"}

@@ -40,10 +40,17 @@ def load_network(
     # verified against its checksums, then mapped: of a checkpoint only the network is read
     formats = ("dqfd-model", "dqfd-checkpoint")
     data = load_verified(p, formats, "model", "model or checkpoint")
-    cfg = Config.from_dict(data["config"])
-    settings = EnvSettings.from_json(data["settings"])
+    try:
+        cfg = Config.from_dict(data["config"])
+        settings = EnvSettings.from_json(data["settings"])
+        weights = data["online"] if data["format"] == "dqfd-model" else data["agent"]["online"]
+        if not isinstance(weights, dict):
+            raise TypeError("the network's weights are not a state dict")
+    except KeyError as e:  # a file written by something else, or cut down
+        raise ValueError(f"{p}: not a complete dqfd model ({e} is missing)") from None
+    except (ValueError, TypeError) as e:
+        raise ValueError(f"{p}: not a valid dqfd model ({e})") from None
     _check_run_config(p, settings)
-    weights = data["online"] if data["format"] == "dqfd-model" else data["agent"]["online"]
     require_finite(weights, p, "the network")
     shape, n_actions = _network_shape(data, cfg, settings)
     net = build_network(shape, n_actions, cfg.dueling, cfg.mlp_hidden, cfg.mlp_layers)

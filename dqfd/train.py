@@ -472,6 +472,65 @@ def _meta(cfg: Config, settings: EnvSettings, demos: str | None, preset: str) ->
     }
 
 
+def read_run_config(run: RunDir) -> dict[str, Any]:
+    """A run's config.json, checked: an object whose `config` is a valid Config, `settings`
+    valid settings JSON, `demos` a path or null; ValueError names the file and the key."""
+    meta = run.read_config()
+    where = run.config_path
+    if not isinstance(meta, dict):
+        raise ValueError(f"{where}: not a run config (a JSON {type(meta).__name__}, not an object)")
+    for key in ("config", "settings"):
+        if key not in meta:
+            raise ValueError(f"{where}: not a run config (no {key!r})")
+    if not isinstance(meta["config"], dict):
+        raise ValueError(f"{where}: config: not an object")
+    if not isinstance(meta["settings"], str):
+        raise ValueError(f"{where}: settings: not a string of settings JSON")
+    for key in ("demos", "preset"):
+        if not isinstance(meta.get(key), (str, type(None))):
+            raise ValueError(f"{where}: {key}: {meta[key]!r} is not a string or null")
+    try:
+        Config.from_dict(meta["config"])
+        EnvSettings.from_json(meta["settings"])
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
+    return meta
+
+
+# The columns of a run's CSV files that a resume or the curve parse, and how.
+LOG_COLUMNS = {
+    "metrics.csv": {"update": int, "step": int},
+    "episodes.csv": {"step": int, "return": float},
+    "evals.csv": {"position": int},
+}
+
+
+def check_logs(run: RunDir) -> None:
+    """ValueError naming the file and line of the first CSV row a resume could not parse."""
+    import csv
+
+    for name, columns in LOG_COLUMNS.items():
+        path = run.path / name
+        if not path.exists():
+            continue
+        try:
+            with path.open(newline="") as f:
+                reader = csv.DictReader(f)
+                for row in reader:
+                    for column, parse in columns.items():
+                        value = row.get(column)
+                        try:
+                            parse(value)
+                        except (TypeError, ValueError):
+                            what = "an integer" if parse is int else "a number"
+                            raise ValueError(
+                                f"{path}:{reader.line_num}: {column} {value!r} is not {what}; "
+                                "fix or remove the row to resume"
+                            ) from None
+        except (OSError, UnicodeDecodeError, csv.Error) as e:
+            raise ValueError(f"{path}: cannot be read ({e})") from None
+
+
 def _install_sigint(trainer: Trainer) -> Any:
     def handler(signum: int, frame: Any) -> None:
         if trainer.stop_requested:  # a second Ctrl-C: stop now, without a checkpoint
@@ -598,7 +657,8 @@ def _resume(
     hook: Callable[[Trainer], None] | None,
     changes: dict[str, Any],
 ) -> TrainResult:
-    meta = run.read_config()
+    meta = read_run_config(run)
+    check_logs(run)  # before anything is written
     saved = Config.from_dict(meta["config"])
     settings = EnvSettings.from_json(meta["settings"])
     data = read_checkpoint(run.checkpoint_path)

@@ -221,3 +221,123 @@ def test_eval_eps_must_be_an_epsilon(eps: str, tmp_path: Path) -> None:
     assert result.exit_code == 2
     assert error_lines(result) == [f"Error: Invalid value for '--eps': {eps} is not an epsilon "
                                    "from 0 to 1"]  # fmt: skip
+
+
+# --- 3. resume and eval of broken run files ----------------------------------------------------
+@pytest.fixture(scope="module")
+def cartpole_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from conftest import write_demos
+
+    from dqfd.config import preset
+    from dqfd.train import train
+
+    root = tmp_path_factory.mktemp("cp")
+    demos = write_demos(root / "cp.h5", "CartPole-v1", 1, max_steps=40, scripted="cartpole")
+    cfg = preset("dqfd", pretrain_updates=5, steps=30, log_every=5, checkpoint_every=0,
+                 mlp_hidden=8, batch_size=4)  # fmt: skip
+    train(cfg, root / "run", demos, progress=False)
+    return root / "run"
+
+
+def edit_json(key: str | None, value: object) -> Callable[[Path], Path]:
+    """Set config.json (key None) or one of its keys to `value`; returns the edited file."""
+
+    def edit(run_dir: Path) -> Path:
+        path = run_dir / "config.json"
+        meta = json.loads(path.read_text())
+        if key is None:
+            meta = value
+        elif value is KeyError:
+            del meta[key]
+        else:
+            meta[key] = value
+        path.write_text(json.dumps(meta))
+        return path
+
+    return edit
+
+
+def bad_row(run_dir: Path) -> Path:
+    path = run_dir / "episodes.csv"
+    path.write_text(path.read_text() + "x,y,z\n")
+    return path
+
+
+# case: (edit of the run returning the file it broke, what the line says after "Error: FILE")
+RESUME_CASES: dict[str, tuple[Callable[[Path], Path], str]] = {
+    "config.json []": (edit_json(None, []), ": not a run config (a JSON list, not an object)"),
+    "config.json a string": (edit_json(None, "run"), ": not a run config (a JSON str, not an"),
+    "no config": (edit_json("config", KeyError), ": not a run config (no 'config')"),
+    "config null": (edit_json("config", None), ": config: not an object"),
+    "settings an object": (
+        edit_json("settings", {"kind": "gym"}),
+        ": settings: not a string of settings JSON",
+    ),
+    "settings frame_skip 0": (
+        edit_json("settings", '{"kind": "gym", "game": "CartPole-v1", "frame_skip": 0}'),
+        ": frame_skip: 0 is not in 1..1000",
+    ),
+    "demos a number": (edit_json("demos", 5), ": demos: 5 is not a string or null"),
+    "config lr -1": (
+        lambda d: edit_json("config", {**json.loads((d / "config.json").read_text())["config"],
+                                       "lr": -1.0})(d),  # fmt: skip
+        ": invalid config: --lr must be > 0, got -1.0",
+    ),
+    "episodes.csv row": (bad_row, ":{line}: step 'y' is not an integer; fix or remove the row"),
+}
+
+
+@pytest.mark.parametrize("case", list(RESUME_CASES))
+def test_resume_of_a_broken_run_gets_one_line(case: str, cartpole_run: Path, tmp_path) -> None:
+    edit, words = RESUME_CASES[case]
+    run_dir = tmp_path / "run"
+    shutil.copytree(cartpole_run, run_dir)
+    broken = edit(run_dir)
+    words = words.replace("{line}", str(len(broken.read_text().splitlines())))  # the last
+    before = {p.name: sha256(p) for p in run_dir.iterdir() if p.is_file()}
+    result = run("train", "--resume", str(run_dir), "--steps", "60", "--quiet")
+    assert result.exit_code == 1
+    lines = error_lines(result)
+    assert len(lines) == 1 and lines[0].startswith(f"Error: {broken}{words}"), result.output
+    after = {p.name: sha256(p) for p in run_dir.iterdir() if p.is_file()}
+    assert after == before  # config.json, metrics.csv, checkpoint.pt as they were
+
+
+def edit_model(change: Callable[[dict], None]) -> Callable[[Path], Path]:
+    def edit(run_dir: Path) -> Path:
+        import torch
+
+        path = run_dir / "model.pt"
+        data = torch.load(path, weights_only=False)
+        change(data)
+        torch.save(data, path)
+        return path
+
+    return edit
+
+
+EVAL_CASES: dict[str, tuple[Callable[[Path], Path], str]] = {
+    "config null": (
+        edit_model(lambda d: d.__setitem__("config", None)),
+        ": not a valid dqfd model (config is not an object (got NoneType))",
+    ),
+    "no config": (edit_model(lambda d: d.pop("config")), ": not a complete dqfd model ('config'"),
+    "no online": (edit_model(lambda d: d.pop("online")), ": not a complete dqfd model ('online'"),
+    "settings frame_skip 0": (
+        edit_model(lambda d: d.__setitem__("settings", d["settings"].replace(
+            '"frame_skip": 4', '"frame_skip": 0'))),  # fmt: skip
+        ": not a valid dqfd model (frame_skip: 0 is not in 1..1000)",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(EVAL_CASES))
+def test_eval_of_a_broken_model_gets_one_line(case: str, cartpole_run: Path, tmp_path) -> None:
+    edit, words = EVAL_CASES[case]
+    run_dir = tmp_path / "run"
+    shutil.copytree(cartpole_run, run_dir)
+    broken = edit(run_dir)
+    result = run("eval", str(run_dir), "--episodes", "1", "--max-steps", "5")
+    assert result.exit_code == 1
+    lines = error_lines(result)
+    assert len(lines) == 1 and lines[0].startswith(f"Error: {broken}{words}"), result.output
