@@ -103,6 +103,7 @@ class DemoFile:
         # `episodes` and listed here (group name -> why), so validation can report them all.
         self.damaged: dict[str, str] = {}
         self._strict = strict
+        self._attrs: dict[str, dict[str, Any]] = {}  # each episode's attributes, read on open
         try:
             self._check_root()
             self.episodes: list[EpisodeInfo] = []
@@ -179,7 +180,12 @@ class DemoFile:
             raise DemoFileError(f"{self.path}: {name} cannot be opened: {e}") from e
         if not isinstance(g, h5py.Group):
             raise DemoFileError(f"{self.path}: {name} is not a group")
-        a = g.attrs
+        try:  # every attribute read once, in one pass (h5py reads one per lookup otherwise)
+            a: Any = dict(g.attrs.items())
+        except (OSError, RuntimeError, ValueError, TypeError):
+            a = g.attrs  # one cannot be read: validation names it
+        else:
+            self._attrs[name] = a
         missing = [
             k for k in ("settings", "seed", "source", "end_reason", "length", "score") if k not in a
         ]
@@ -238,6 +244,10 @@ class DemoFile:
     def next_index(self) -> int:
         """Index the next appended episode gets."""
         return self.episodes[-1].index + 1 if self.episodes else 0
+
+    def episode_attrs(self, name: str) -> dict[str, Any] | None:
+        """The attributes of episode group `name` as read on open (None if not read)."""
+        return self._attrs.get(name)
 
     def group(self, i: int) -> h5py.Group:
         """The HDF5 group of the i-th episode (position in `episodes`), for lazy reads."""

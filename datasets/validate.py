@@ -303,10 +303,13 @@ class _Checker:
 
     def attributes(self, name: str, g: h5py.Group) -> EnvSettings:
         """Check the episode's attributes; returns the settings its frames should follow."""
-        try:
-            a: Any = dict(g.attrs.items())  # each read once (h5py reads one at a time)
-        except (OSError, RuntimeError, ValueError, TypeError):
-            a = g.attrs  # one cannot be read: the checks below name it
+        a: Any = self.demos.episode_attrs(name)  # read on open, in one pass
+        if a is None:
+            try:
+                a = dict(g.attrs.items())  # each read once (h5py reads one at a time)
+            except (OSError, RuntimeError, ValueError, TypeError):
+                a = g.attrs  # one cannot be read: the checks below name it
+        self.ep_attrs = a  # for the checks of the datasets against the attributes
         for key in REQUIRED_ATTRS:
             if key not in a:
                 self.add(name, key, "attribute missing")
@@ -423,7 +426,7 @@ class _Checker:
         # The episode length is what most of its parts agree on; each part that disagrees is
         # reported against it (so one short dataset gives one problem, not six).
         votes = list(lengths.values()) + [r - 1 for r in frame_rows.values()]
-        length_attr = g.attrs.get("length")
+        length_attr = self.ep_attrs.get("length")
         try:
             attr_n = int(_attr(length_attr)) if _is_integer(length_attr) else None
         except (TypeError, ValueError, OverflowError):
@@ -505,7 +508,7 @@ class _Checker:
             else:
                 self.data_digest(name, key, self.columns[key], data_digest(cols[key]))
         if "actions" in cols:
-            settings_json = str(_attr(g.attrs.get("settings", self.settings.to_json())))
+            settings_json = str(_attr(self.ep_attrs.get("settings", self.settings.to_json())))
             try:
                 n_actions = _num_actions(settings_json)
             except (ValueError, TypeError):
@@ -544,9 +547,9 @@ class _Checker:
                         f"{int(wrong.sum())} values differ from sign(r)*log(1+|r|) (first at "
                         f"step {t}: {float(logs[t]):.6g}, expected {float(expected[t]):.6g})",
                     )
-            if "score" in g.attrs and finite.all():
+            if "score" in self.ep_attrs and finite.all():
                 try:
-                    score = float(_attr(g.attrs["score"]))
+                    score = float(_attr(self.ep_attrs["score"]))
                 except (TypeError, ValueError):
                     score = None
                 total = float(np.sum(rewards, dtype=np.float64))
@@ -568,7 +571,7 @@ class _Checker:
             term, trunc = cols["terminations"], cols["truncations"]
             if not (term[-1] or trunc[-1]):
                 self.add(name, "terminations", "the last step is neither terminated nor truncated")
-            reason = str(_attr(g.attrs.get("end_reason", "")))
+            reason = str(_attr(self.ep_attrs.get("end_reason", "")))
             if reason == "game_over" and not term[-1]:
                 self.add(name, "end_reason", "game_over, but the last step is not terminated")
             if reason == "time_limit" and not trunc[-1]:
