@@ -460,6 +460,18 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     return load_verified(path, (CHECKPOINT_FORMAT,), "checkpoint", "training checkpoint")
 
 
+def check_checkpoint(data: dict[str, Any], path: str | os.PathLike) -> None:
+    """CheckpointError naming `path` unless a checkpoint holds every part a resume reads."""
+    for key in ("config", "agent", "replay", "trainer"):
+        if not isinstance(data.get(key), dict):
+            what = "missing" if key not in data else "not a dict"
+            raise CheckpointError(f"{path}: not a complete training checkpoint ({key!r} {what})")
+    try:
+        Config.from_dict(data["config"])
+    except ValueError as e:
+        raise CheckpointError(f"{path}: {e}") from None
+
+
 def _meta(cfg: Config, settings: EnvSettings, demos: str | None, preset: str) -> dict[str, Any]:
     return {
         "preset": preset,
@@ -662,6 +674,7 @@ def _resume(
     saved = Config.from_dict(meta["config"])
     settings = EnvSettings.from_json(meta["settings"])
     data = read_checkpoint(run.checkpoint_path)
+    check_checkpoint(data, run.checkpoint_path)
     require_finite(data["agent"], run.checkpoint_path, "the network or optimizer state")
     cfg = Config.from_dict(data["config"])  # the config the saved state was trained with
     if saved.replace(**{k: getattr(cfg, k) for k in RESUME_CHANGES}) != cfg:

@@ -283,6 +283,14 @@ RESUME_CASES: dict[str, tuple[Callable[[Path], Path], str]] = {
                                        "lr": -1.0})(d),  # fmt: skip
         ": invalid config: --lr must be > 0, got -1.0",
     ),
+    "checkpoint without config": (
+        lambda d: edit_model(lambda c: c.pop("config"), "checkpoint.pt")(d),
+        ": not a complete training checkpoint ('config' missing)",
+    ),
+    "checkpoint config null": (
+        lambda d: edit_model(lambda c: c.__setitem__("config", None), "checkpoint.pt")(d),
+        ": not a complete training checkpoint ('config' not a dict)",
+    ),
     "episodes.csv row": (bad_row, ":{line}: step 'y' is not an integer; fix or remove the row"),
 }
 
@@ -293,7 +301,8 @@ def test_resume_of_a_broken_run_gets_one_line(case: str, cartpole_run: Path, tmp
     run_dir = tmp_path / "run"
     shutil.copytree(cartpole_run, run_dir)
     broken = edit(run_dir)
-    words = words.replace("{line}", str(len(broken.read_text().splitlines())))  # the last
+    if "{line}" in words:  # the last line of the broken file
+        words = words.replace("{line}", str(len(broken.read_text().splitlines())))
     before = {p.name: sha256(p) for p in run_dir.iterdir() if p.is_file()}
     result = run("train", "--resume", str(run_dir), "--steps", "60", "--quiet")
     assert result.exit_code == 1
@@ -303,11 +312,11 @@ def test_resume_of_a_broken_run_gets_one_line(case: str, cartpole_run: Path, tmp
     assert after == before  # config.json, metrics.csv, checkpoint.pt as they were
 
 
-def edit_model(change: Callable[[dict], None]) -> Callable[[Path], Path]:
+def edit_model(change: Callable[[dict], None], name: str = "model.pt") -> Callable[[Path], Path]:
     def edit(run_dir: Path) -> Path:
         import torch
 
-        path = run_dir / "model.pt"
+        path = run_dir / name
         data = torch.load(path, weights_only=False)
         change(data)
         torch.save(data, path)
