@@ -184,12 +184,18 @@ def _plot(tb: Testbed, curves: dict[str, list[EvalCurve]], demo: Demonstrator, p
                label=f"demonstrator, worst to best of {len(demo.scores)} episodes")  # fmt: skip
     ax.axhline(demo.mean, color="black", ls=":", lw=1.2, label="demonstrator mean")
     pre = max(r.pretrain for rs in curves.values() for r in rs)
+    levels = [demo.worst, demo.best]  # the means and the band set the y range, not wide CIs
     for i, (p, runs) in enumerate(curves.items()):
         x, m, h = mean_over_seeds(runs)
         c = colors[i % len(colors)]
-        ax.plot(x, m, "-o", ms=3, color=c, lw=1.6, label=f"{p} ({len(runs)} seeds)")
+        n = len(runs)
+        ax.plot(x, m, "-o", ms=3, color=c, lw=1.6, label=f"{p} ({n} seed{'s' if n > 1 else ''})")
         if np.isfinite(h).any():
             ax.fill_between(x, m - h, m + h, color=c, alpha=0.15, lw=0)
+        levels += [float(m.min()), float(m.max())]
+    lo, hi = min(levels), max(levels)
+    pad = 0.15 * (hi - lo) if hi > lo else 1.0
+    ax.set_ylim(lo - pad, hi + pad)
     if pre:
         ax.axvline(pre, color="grey", ls="--", lw=0.8)
         ax.text(pre, ax.get_ylim()[1], " interaction starts", va="top", fontsize=7, color="grey")
@@ -229,7 +235,8 @@ def versus_demo_table(summaries: list[dict[str, Any]]) -> str:
         lines.append(
             f"| {title} | {demo.worst:g} / {demo.mean:.1f} / {demo.best:g} | {im_s} | "
             f"{_ci(dq['final'])} | {describe_position(dq['passes_mean'], dq['pretrain'])} | "
-            f"{dq['best_game']:g} | {verdict} ({dq['seeds']} seeds) |"
+            f"{dq['best_game']:g} | {verdict} ({dq['seeds']} DQfD "
+            f"seed{'s' if dq['seeds'] != 1 else ''}) |"
         )
     return "\n".join(lines)
 
