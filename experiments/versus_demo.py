@@ -208,6 +208,19 @@ def _plot(tb: Testbed, curves: dict[str, list[EvalCurve]], demo: Demonstrator, p
     plt.close(fig)
 
 
+_WORDS = {"above": "above", "below": "below", "within": "not told apart from"}
+
+
+def _side(values: list[float], level: float) -> str:
+    """"above" or "below" `level` when the 95% t-interval of `values`' mean is wholly on that
+    side, else "within" (one value, no interval: its side)."""
+    from experiments.analyze import mean_ci
+
+    m, h = mean_ci(values)
+    h = 0.0 if h != h else h
+    return "above" if m - h > level else "below" if m + h < level else "within"
+
+
 def versus_demo_table(summaries: list[dict[str, Any]]) -> str:
     """One row per game: demonstrator, imitation's final score, DQfD's, when DQfD passes."""
     lines = [
@@ -223,15 +236,12 @@ def versus_demo_table(summaries: list[dict[str, Any]]) -> str:
             lines.append(f"| {title} | {demo.worst:g} / {demo.mean:.1f} / {demo.best:g} | "
                          f"{im_s} | - | - | - | no DQfD runs yet |")  # fmt: skip
             continue
-        mean = float(np.mean(dq["final"]))
-        verdict = (
-            "DQfD beats the demonstrator's best episode" if mean > demo.best
-            else "DQfD beats the demonstrator's mean" if mean > demo.mean
-            else "DQfD below the demonstrator's mean"
-        )  # fmt: skip
+        if _side(dq["final"], demo.best) == "above":
+            verdict = "DQfD above the demonstrator's best episode"
+        else:
+            verdict = f"DQfD {_WORDS[_side(dq['final'], demo.mean)]} the demonstrator's mean"
         if im:
-            verdict += "; imitation " + ("above" if np.mean(im["final"]) > demo.mean else "below")
-            verdict += " it"
+            verdict += f"; imitation {_WORDS[_side(im['final'], demo.mean)]} it"
         lines.append(
             f"| {title} | {demo.worst:g} / {demo.mean:.1f} / {demo.best:g} | {im_s} | "
             f"{_ci(dq['final'])} | {describe_position(dq['passes_mean'], dq['pretrain'])} | "

@@ -268,7 +268,7 @@ def test_versus_demonstrator_curves_and_table_by_hand(tmp_path: Path) -> None:
     _eval_run(root, "dqfd-s0", 200, 200, {0: [0, 0], 100: [1, 1], 200: [6, 6], 300: [8, 8]},
               [10.0, 12.0])
     _eval_run(root, "dqfd-s1", 200, 200, {0: [0, 0], 100: [2, 4], 200: [4, 4], 300: [12, 12],
-                                          400: [1, 1]}, [9.0, 11.0])  # fmt: skip
+                                          400: [1, 1]}, [9.0, 13.0])  # fmt: skip
     _eval_run(root, "imitation-s0", 200, 0, {0: [0, 0], 100: [3, 3], 200: [4, 4]}, [4.0, 4.0])
     summary = vd.analyze_versus(tb, root, results)
     assert summary is not None
@@ -280,7 +280,7 @@ def test_versus_demonstrator_curves_and_table_by_hand(tmp_path: Path) -> None:
     assert vd.first_pass(x, m, 5.0) == 300  # 5.0 at 200 is not above the mean 5
     assert vd.first_pass(x, m, 10.0) is None
     dq = summary["presets"]["dqfd"]
-    assert dq["passes_mean"] == 300 and dq["best_game"] == 12.0 and dq["pretrain"] == 200
+    assert dq["passes_mean"] == 300 and dq["best_game"] == 13.0 and dq["pretrain"] == 200
     text = (results / "vs_vs_demo.md").read_text()
     assert "step 100 (update 300)" in text and "s0: after pre-training (step 0)" in text
     assert "s1: step 100 (update 300)" in text
@@ -288,8 +288,11 @@ def test_versus_demonstrator_curves_and_table_by_hand(tmp_path: Path) -> None:
     table = vd.write_versus_demo(results)
     row = next(line for line in table.splitlines() if line.startswith("| Game"))
     assert "2 / 5.0 / 9" in row and "4.0" in row  # demonstrator; imitation's one seed
-    assert "10.5 ±" in row  # DQfD's final evaluations 11 and 10
-    assert "beats the demonstrator's best episode" in row and "imitation below it" in row
+    assert "11.0 ± 0.0" in row  # DQfD's final evaluations: 11 and 11
+    assert "DQfD above the demonstrator's best episode" in row and "imitation below it" in row
+    # a mean above the level whose interval spans it is not told apart from it
+    assert vd._side([4.0, 8.0], 5.0) == "within" and vd._side([6.0, 6.1], 5.0) == "above"
+    assert vd._side([1.0, 1.5], 5.0) == "below" and vd._side([6.0], 5.0) == "above"
     assert vd.describe_position(None, 5) == "not within the budget"
     assert vd.describe_position(3, 5) == "update 3 of pre-training"
 
