@@ -34,6 +34,18 @@ def rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def tiny_cartpole_run(root: Path, steps: int) -> Path:
+    """A finished DQfD run on CartPole in root/run (5 pre-training updates, `steps` steps)."""
+    from dqfd.config import preset
+    from dqfd.train import train
+
+    demos = write_demos(root / "cp.h5", "CartPole-v1", 1, max_steps=40, scripted="cartpole")
+    cfg = preset("dqfd", pretrain_updates=5, steps=steps, log_every=5, checkpoint_every=0,
+                 mlp_hidden=8, batch_size=4)  # fmt: skip
+    train(cfg, root / "run", demos, progress=False)
+    return root / "run"
+
+
 def write_demos(
     path: Path,
     game: str = "breakout",

@@ -226,17 +226,9 @@ def test_eval_eps_must_be_an_epsilon(eps: str, tmp_path: Path) -> None:
 # --- 3. resume and eval of broken run files ----------------------------------------------------
 @pytest.fixture(scope="module")
 def cartpole_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from conftest import write_demos
+    from conftest import tiny_cartpole_run
 
-    from dqfd.config import preset
-    from dqfd.train import train
-
-    root = tmp_path_factory.mktemp("cp")
-    demos = write_demos(root / "cp.h5", "CartPole-v1", 1, max_steps=40, scripted="cartpole")
-    cfg = preset("dqfd", pretrain_updates=5, steps=30, log_every=5, checkpoint_every=0,
-                 mlp_hidden=8, batch_size=4)  # fmt: skip
-    train(cfg, root / "run", demos, progress=False)
-    return root / "run"
+    return tiny_cartpole_run(tmp_path_factory.mktemp("cp"), steps=30)
 
 
 def edit_json(key: str | None, value: object) -> Callable[[Path], Path]:
