@@ -31,7 +31,7 @@ misjudged); the person presses it, holds keys for at least a tap, and looks away
   Breakout's ball x and y get Gaussian noise every step (sd = the game's `Game.noise` x the
   skill's `noise`, in RAM units: 0.3 at average), and its landing point comes from one
   step's motion, so its error is about sd x sqrt(2) x (steps until the ball lands) (+ sd);
-  Pong's ball gets the same (sd 1), and the
+  Pong's ball gets the same (sd 0.25), and the
   slope it fits since the last bounce makes the error at the paddle grow with the distance
   left to fly; Freeway's cars are seen at a distance from the chicken's column that is off
   by a fraction e (drawn per car pass, sd 0.01 at average), an error in time-to-contact that
@@ -59,19 +59,22 @@ Measured (`python benchmarks/human_scores.py`, 12 games, seeds 0-11, recorder se
     game      skill    games  mean   worst  best   human tester
     breakout  average  12     23.4   4      44     31.8
     freeway   average  12     27.9   24     31     29.6
-    pong      average  12     -13.2  -18    -9     9.3    (not reached: see below)
+    pong      average  12     7.5    3      14     9.3
     breakout  novice   6      15.8   4      36
     breakout  expert   6      36.0   20     43
     freeway   novice   6      25.0   23     28
     freeway   expert   6      30.2   27     32
-    pong      novice   6      -16.2  -19    -12
-    pong      expert   6      -16.0  -18    -12
+    pong      novice   6      -1.0   -5     8
+    pong      expert   6      7.8    3      10
 
-Pong is not calibrated. The scripted Pong demonstrator plans one-step moves exactly, and
-with taps of at least 2 steps (a tap moves the paddle's controller 46 units; the paddle's
-reach is 19) it loses every point, so Pong has its own tap planner here (`_pong_for_people`);
-it still loses (-13 at average, and expert is no better than novice). At 15 steps/s a
-two-step tap (133 ms) is coarser than a person's ~100 ms tap at the emulator's 60 frames/s.
+Pong: the scripted demonstrator's exact plans rely on one-step moves (a two-step tap moves
+the paddle's controller 46 units, the paddle's reach is 19), and with taps of 2+ steps it
+loses every point; so Pong has its own planner here (`_pong_for_people`), which plans as
+the scripted one does but only among the moves a person holding keys can make. Its noise
+scale (sd 0.25 RAM units; positions are whole units, so below about 0.2 it rounds away)
+is what sets the score: sd 1 gives about -1, sd 0.5 about 0 to 3, sd 0.25 7.5. Expert is
+only a little better than average at this scale (its noise rounds away; its quicker
+reactions and fewer lapses are what remain).
 """
 
 from __future__ import annotations
@@ -155,7 +158,7 @@ class Game:
 
 
 GAMES: dict[str, Game] = {
-    "pong": Game("pong", "Pong", noise=1.0),
+    "pong": Game("pong", "Pong", noise=0.25),
     "breakout": Game("breakout", "Breakout", noise=0.3),
     "freeway": Game("freeway", "Freeway", noise=0.01),
 }
@@ -262,18 +265,41 @@ class _Perception:
         return ram
 
 
+def _hold_plans(steps: int, key: int, forced: int, hold: int) -> np.ndarray:
+    """The move sequences over `steps` steps that a player holding keys can make.
+
+    Moves are -1 (up), 0 (no key), +1 (down). The player keeps `key` for `forced` steps
+    (a hold under way), then for c >= 0 more, then changes to another move for at least
+    `hold` steps, then may change once more (to the end). Rows with fewer moves come first.
+    """
+    forced = min(forced, steps)
+    head = (key,) * forced
+    plans = {(key,) * steps}
+    for c in range(steps - forced + 1):
+        for a in {-1, 0, 1} - {key}:
+            for run in range(hold, steps - forced - c + hold + 1):
+                seq = head + (key,) * c + (a,) * run
+                plans.add((seq + (a,) * steps)[:steps])
+                if len(seq) < steps:
+                    plans.update((seq + (b,) * steps)[:steps] for b in {-1, 0, 1} - {a})
+    return np.array(sorted(plans, key=lambda p: (sum(map(abs, p)), p)), np.float64)
+
+
+_HOLD_PLANS: dict[tuple[int, int, int, int], np.ndarray] = {}
+_PG_HUMAN_PLAN_STEPS = 12  # within this many steps of the hit, plan the moves exactly
+
+
 def _pong_for_people(env: Any, player: HumanPlayer) -> Policy:
-    """Pong as a person plays it: taps of a drawn length toward where the ball will arrive.
+    """Pong as a person plays it: the scripted demonstrator's plan, made of held keys.
 
     The scripted demonstrator's exact plans rely on one-step moves (a two-step tap moves the
     paddle's controller 46 units, the paddle's reach is 19), and with taps of 2+ steps it
-    loses every point; so this player, as people do, chooses at each decision between
-    tapping up, tapping down (for the drawn hold) and waiting, by where each leaves the
-    paddle when the ball arrives: the paddle is simulated with the scripted demonstrator's
-    momentum model (`_pong_paddle`), from the keys the player pressed. It aims, like the
-    demonstrator, the paddle's edge at the ball for a steep return, at an edge drawn per
-    approach (0 or 15 as the scripted one, or a safer 4 or 11: the player sees the ball at
-    both and does not always go for the edge). The ball is what the perception model sees.
+    loses every point. This player plans as it does (the paddle simulated with its momentum
+    model, `_pong_paddle`, from the keys the player pressed; the paddle's edge aimed at where
+    the ball will arrive, for a steep return), but only among the plans a person holding
+    keys can make (`_hold_plans`: the hold under way, then changes that last at least the
+    player's next drawn hold). Far from a hit it brings the paddle's resting place to the
+    target, moving now rather than later. The ball is what the perception model sees.
     """
     noop, up, down = _scripted._action_ids(env, "NOOP", "RIGHT", "LEFT")
     ale = env.ale
@@ -284,12 +310,12 @@ def _pong_for_people(env: Any, player: HumanPlayer) -> Policy:
         y, bx, by = int(ram[_scripted.PONG_PADDLE]), int(ram[PONG_BALL_X]), int(ram[PONG_BALL_Y])
         frame = int(info.get("frame", 0))
         if frame <= s["frame"]:
-            s.update(y=float(y), pot=float(y), prev=float(y), ball=None, edge=None, seg=None)
+            s.update(y=float(y), pot=float(y), prev=float(y), ball=None, seg=None)
         s["frame"] = frame
         phase = (ale.getEpisodeFrameNumber() + 1) % 2
         # the paddle after the last step's keys; the difference from what is seen corrects it
-        move = {up: -1, down: 1}.get(player.key, 0)  # the key it pressed (held or not)
-        y_, pot, prev = _pong_paddle(s["y"], s["pot"], s["prev"], np.array([[move]]), 4, phase)
+        key = {up: -1, down: 1}.get(player.key, 0)  # the key it pressed (held or not)
+        y_, pot, prev = _pong_paddle(s["y"], s["pot"], s["prev"], np.array([[key]]), 4, phase)
         error = 2.0 * (y - float(y_[0]))
         s.update(y=float(y), pot=float(np.clip(pot[0] + error, *_PG_POT)),
                  prev=float(np.clip(prev[0] + error, *_PG_POT)))  # fmt: skip
@@ -310,21 +336,23 @@ def _pong_for_people(env: Any, player: HumanPlayer) -> Policy:
             if 0 < dx and bx < _PG_HIT_X:
                 frames = _PG_HIT_X - bx
                 at_hit = _reflect(by + vy * frames, *_PG_WALLS)
-                if s["edge"] is None:  # a new approach: choose where to meet it
-                    s["edge"] = int(player.rng.integers(2))
-                edges = _PG_EDGES if s["edge"] == 0 else (4, 11)
-                target = at_hit - edges[int(at_hit <= _PG_MID_Y)]
+                target = at_hit - _PG_EDGES[int(at_hit <= _PG_MID_Y)]
             elif dx < 0:
-                s["edge"] = None
                 target = by - _PG_FOLLOW
-        horizon = frames if frames is not None and frames <= 48 else 48
-        taps = player.next_hold
-        steps = max((horizon + 3) // 4, taps)
-        plans = np.zeros((3, steps))
-        plans[0, :taps], plans[2, :taps] = -1, 1
-        end = _pong_paddle(s["y"], s["pot"], s["prev"], plans, horizon, phase)
-        where = end[0] if frames is not None and frames <= 48 else end[1]  # else: at rest
-        move = int(np.argmin(np.abs(where - target) + [0.5, 0.0, 0.5])) - 1
+        near = frames is not None and frames <= 4 * _PG_HUMAN_PLAN_STEPS
+        steps = (frames + 3) // 4 if near else max(player.hold + player.next_hold + 1, 4)
+        k = (steps, key, max(player.hold, 0), player.next_hold)
+        if k not in _HOLD_PLANS:
+            _HOLD_PLANS[k] = _hold_plans(*k)
+        plans = _HOLD_PLANS[k]
+        if near:  # where the aimed edge is when the ball arrives
+            at = _pong_paddle(s["y"], s["pot"], s["prev"], plans, frames, phase)[0]
+            cost = np.abs(at - target) + 0.01 * np.abs(plans).sum(1)
+        else:  # where the paddle comes to rest (the pot), sooner rather than later
+            rest = _pong_paddle(s["y"], s["pot"], s["prev"], plans, 4 * steps, phase)[1]
+            first_change = np.where((plans == key).all(1), steps, np.argmax(plans != key, 1))
+            cost = np.abs(rest - target) + 0.5 * np.abs(plans).sum(1) + 0.01 * first_change
+        move = int(plans[int(np.argmin(cost)), 0])
         return down if move > 0 else up if move < 0 else noop
 
     return act

@@ -6,6 +6,8 @@ game is 2,048 steps (about 3 s here), so Freeway is recorded for part of a game.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -21,6 +23,7 @@ from recorder.human import (
     SKILLS,
     STEP_S,
     HumanPlayer,
+    _hold_plans,
     hold_steps,
     reaction_delays,
 )
@@ -105,7 +108,30 @@ def test_pong_through_the_cli_is_beatable(tmp_path):
         ep = demos.load(0)
     assert info.source == "policy:human:pong:expert" and info.end_reason == "game_over"
     assert int((ep.rewards < 0).sum()) >= 5  # the scripted demonstrator loses no point
+    assert int((ep.rewards > 0).sum()) >= 10  # and a random policy wins about one
     assert runs(ep.actions)[:-1].min() >= MIN_HOLD_STEPS
+
+
+@pytest.mark.parametrize(
+    "steps,key,forced,hold", [(6, 0, 0, 2), (7, 1, 2, 3), (5, -1, 5, 2), (8, 1, 0, 4)]
+)
+def test_pong_plans_are_every_sequence_a_key_holding_player_can_make(steps, key, forced, hold):
+    """Brute force: key for `forced` steps, then at most two changes, the first one held."""
+    want = set()
+    for seq in itertools.product((-1, 0, 1), repeat=steps):
+        r = runs(np.array(seq))
+        if seq[:forced] != (key,) * forced:
+            continue
+        if seq[0] != key:  # no run of `key` first: only if nothing is forced
+            r = np.concatenate([[0], r])
+            if forced:
+                continue
+        if len(r) <= 2 or len(r) == 3 and r[1] >= hold:
+            want.add(seq)
+    got = {tuple(int(m) for m in p) for p in _hold_plans(steps, key, forced, hold)}
+    assert got == want
+    moves = np.abs(_hold_plans(steps, key, forced, hold)).sum(1)
+    assert (np.diff(moves) >= 0).all()  # fewest moves first
 
 
 def test_freeway_through_the_cli_crosses_but_not_perfectly(tmp_path):
