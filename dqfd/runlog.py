@@ -36,21 +36,34 @@ EVAL_COLUMNS = ("position", "update", "step", "game", "return", "length")
 LOCK_NAME = ".dqfd-run.lock"  # held (flock) by the process training in the directory
 
 
-class RunDir:
+class RunFiles:
+    """Where each file of a run directory is: the one place their names are spelled.
+
+    For reading a run (experiments, `dqfd eval`); `RunDir` writes one.
+    """
+
+    CONFIG, METRICS, EPISODES, EVALS = "config.json", "metrics.csv", "episodes.csv", "evals.csv"
+    CHECKPOINT, MODEL, CURVE, TB = "checkpoint.pt", "model.pt", "curve.png", "tb"
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        self.config_path = self.path / self.CONFIG
+        self.metrics_path = self.path / self.METRICS
+        self.episodes_path = self.path / self.EPISODES
+        self.evals_path = self.path / self.EVALS
+        self.checkpoint_path = self.path / self.CHECKPOINT
+        self.model_path = self.path / self.MODEL
+        self.curve_path = self.path / self.CURVE
+        self.tb_path = self.path / self.TB
+
+
+class RunDir(RunFiles):
     """Files of one training run. `resume=False` refuses a directory that holds a run or
     anything else (a folder of the user's is never written into); a run is written by one
     process at a time (`lock`, taken by `write_config` or a resume)."""
 
     def __init__(self, path: str | os.PathLike, resume: bool = False):
-        self.path = Path(path)
-        self.config_path = self.path / "config.json"
-        self.metrics_path = self.path / "metrics.csv"
-        self.episodes_path = self.path / "episodes.csv"
-        self.evals_path = self.path / "evals.csv"
-        self.checkpoint_path = self.path / "checkpoint.pt"
-        self.model_path = self.path / "model.pt"
-        self.curve_path = self.path / "curve.png"
-        self.tb_path = self.path / "tb"
+        super().__init__(path)
         self.resume = resume
         self._tb: Any = None
         self._lock_fd: int | None = None
@@ -186,8 +199,8 @@ class RunDir:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        episodes = _read_csv(self.episodes_path)
-        metrics = [r for r in _read_csv(self.metrics_path) if r["phase"] == "interact"]
+        episodes = read_csv(self.episodes_path)
+        metrics = [r for r in read_csv(self.metrics_path) if r["phase"] == "interact"]
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
         if episodes:
             steps = [int(r["step"]) for r in episodes]
@@ -231,7 +244,8 @@ def _fmt(v: Any) -> Any:
     return f"{v:.6g}" if isinstance(v, float) else v
 
 
-def _read_csv(path: Path) -> list[dict[str, str]]:
+def read_csv(path: Path) -> list[dict[str, str]]:
+    """The rows of a run's CSV file (none if it does not exist)."""
     if not path.exists():
         return []
     with path.open(newline="") as f:
@@ -239,7 +253,7 @@ def _read_csv(path: Path) -> list[dict[str, str]]:
 
 
 def _truncate_csv(path: Path, keep: Any) -> None:
-    rows = _read_csv(path)
+    rows = read_csv(path)
     if not rows:
         return
     kept = [r for r in rows if keep(r)]

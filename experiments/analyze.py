@@ -20,7 +20,6 @@ A run's curve at step x is the mean return of its last 5 training episodes finis
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import sys
@@ -31,35 +30,14 @@ from typing import Any
 
 import numpy as np
 
-from experiments.run import RUNS, Testbed, load_testbed
+from dqfd.runlog import RunFiles, read_csv
+from experiments.stats import fmt_ci, mean_ci, t975
+from experiments.testbeds import CONFIGS, RUNS, Testbed, done_file, load_testbed, run_dir
 
 RESULTS = Path(__file__).resolve().parent / "results"
 SMOOTH = 5  # episodes in a run's running mean
 GRID = 200  # points of the step grid
 LAST_FRACTION = 0.2  # "end of training": episodes finished in the last 20% of the steps
-
-# two-sided 95% Student t quantiles t_{0.975, df}, df = 1..30 (standard table values)
-_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
-         2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064,
-         2.060, 2.056, 2.052, 2.048, 2.045, 2.042)  # fmt: skip
-
-
-def t975(df: int) -> float:
-    """The 97.5% quantile of Student's t with `df` degrees of freedom (1.96 past 30)."""
-    if df < 1:
-        return math.nan
-    return _T975[df - 1] if df <= len(_T975) else 1.96
-
-
-def mean_ci(values: Any) -> tuple[float, float]:
-    """Mean and the half-width of its 95% t-interval (nan half-width for one value)."""
-    v = np.asarray([x for x in values if x == x], dtype=float)  # drop nan
-    if len(v) == 0:
-        return math.nan, math.nan
-    if len(v) == 1:
-        return float(v[0]), math.nan
-    return float(v.mean()), float(t975(len(v) - 1) * v.std(ddof=1) / math.sqrt(len(v)))
-
 
 @dataclass
 class Run:
@@ -72,23 +50,16 @@ class Run:
     done: dict[str, Any]
 
 
-def _read_csv(path: Path) -> list[dict[str, str]]:
-    if not path.exists():
-        return []
-    with path.open(newline="") as f:
-        return list(csv.DictReader(f))
-
-
 def load_runs(root: Path, tb: Testbed) -> dict[str, list[Run]]:
     """Finished runs of the testbed by preset (in the testbed's preset order)."""
     out: dict[str, list[Run]] = {p: [] for p in tb.presets}
     for p in tb.presets:
         for s in tb.seeds:
-            d = root / tb.name / f"{p}-s{s}"
-            if not (d / "done.json").exists():
+            d = RunFiles(run_dir(root, tb.name, p, s))
+            if not done_file(d.path).exists():
                 continue
-            eps = _read_csv(d / "episodes.csv")
-            rows = [r for r in _read_csv(d / "metrics.csv") if r["phase"] == "interact"]
+            eps = read_csv(d.episodes_path)
+            rows = [r for r in read_csv(d.metrics_path) if r["phase"] == "interact"]
             ratio = [(int(r["step"]), float(r["upsample_ratio"])) for r in rows
                      if r["upsample_ratio"] not in ("", "nan")]  # fmt: skip
             out[p].append(Run(
@@ -97,7 +68,7 @@ def load_runs(root: Path, tb: Testbed) -> dict[str, list[Run]]:
                 np.array([float(r["return"]) for r in eps]),
                 np.array([x for x, _ in ratio], dtype=np.int64),
                 np.array([y for _, y in ratio]),
-                json.loads((d / "done.json").read_text()),
+                json.loads(done_file(d.path).read_text()),
             ))  # fmt: skip
     return out
 
@@ -166,16 +137,10 @@ def _machine(folder: Path) -> str:
     from benchmarks.machine import cpu_model
 
     cpu = cpu_model()
-    for cfg in sorted(folder.glob("*/config.json")):
+    for cfg in sorted(folder.glob(f"*/{RunFiles.CONFIG}")):
         meta = json.loads(cfg.read_text())
         return f"{meta.get('machine', '?')} ({cpu}), torch {meta.get('torch', '?')}"
     return cpu
-
-
-def _fmt(m: float, h: float, digits: int = 1) -> str:
-    if m != m:
-        return "n/a"
-    return f"{m:.{digits}f}" if h != h else f"{m:.{digits}f} ± {h:.{digits}f}"
 
 
 def analyze(tb: Testbed, root: Path = RUNS, results: Path = RESULTS) -> str:
@@ -298,8 +263,8 @@ def _analyze(tb: Testbed, root: Path, results: Path) -> str:
     ]
     for p, rs in runs.items():
         if interacts(rs):
-            f_ = _fmt(*mean_ci([window_mean(r, 0, first) for r in rs]))
-            l_ = _fmt(*mean_ci([window_mean(r, last0, steps) for r in rs]))
+            f_ = fmt_ci(*mean_ci([window_mean(r, 0, first) for r in rs]))
+            l_ = fmt_ci(*mean_ci([window_mean(r, last0, steps) for r in rs]))
             neps = f"{np.mean([r.done['episodes'] for r in rs]):.0f}"
             if p == "dqfd" or base is None:
                 cu = "—"
@@ -308,7 +273,7 @@ def _analyze(tb: Testbed, root: Path, results: Path) -> str:
         else:
             f_ = l_ = "no interaction"
             neps, cu = "0", "—"
-        ev = _fmt(*mean_ci([r.done["eval_mean"] for r in rs]))
+        ev = fmt_ci(*mean_ci([r.done["eval_mean"] for r in rs]))
         lines.append(f"| {p} | {len(rs)} | {f_} | {l_} | {ev} | {neps} | {cu} |")
     if ratio_rows:
         at = ratio_rows[0][2]
@@ -320,7 +285,7 @@ def _analyze(tb: Testbed, root: Path, results: Path) -> str:
             "|---|---:|" + "---:|" * len(at),
         ]
         for p, n, _, vals in ratio_rows:
-            lines.append(f"| {p} | {n} | " + " | ".join(_fmt(m, h, 2) for m, h in vals) + " |")
+            lines.append(f"| {p} | {n} | " + " | ".join(fmt_ci(m, h, 2) for m, h in vals) + " |")
     lines += [
         "",
         f"![{tb.title} learning curves]({tb.name}_curves.png)",
@@ -335,8 +300,6 @@ def _analyze(tb: Testbed, root: Path, results: Path) -> str:
 def write_index(results: Path) -> None:
     """results/README.md: every testbed table in `results`, in the order of configs/, so a
     testbed analyzed alone keeps the others' sections."""
-    from experiments.run import CONFIGS
-
     names = [p.stem for p in sorted(CONFIGS.glob("*.json")) if (results / f"{p.stem}.md").exists()]
     sections = [results / f"{n}{kind}.md" for n in names for kind in ("", "_vs_demo")]
     head = [results / "versus-demo.md"] if (results / "versus-demo.md").exists() else []

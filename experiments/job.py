@@ -16,6 +16,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+from dqfd.runlog import RunFiles
+from experiments.testbeds import done_file
+
 
 class RunInterrupted(Exception):
     """The run was stopped by SIGINT: its checkpoint is written, done.json is not."""
@@ -42,7 +45,7 @@ def holds_run_of(out: Path, spec: dict[str, Any]) -> bool:
     from dqfd.config import Config
 
     try:
-        meta = json.loads((out / "config.json").read_text())
+        meta = json.loads(RunFiles(out).config_path.read_text())
         saved = Config.from_dict(meta["config"])
         if "precision" in meta:  # config.json holds the precision `auto` was resolved to
             saved = saved.replace(precision=meta["precision"]["requested"])
@@ -79,7 +82,7 @@ def run_job(out: Path, spec: dict[str, Any], resume: bool = False) -> dict[str, 
     torch.set_num_threads(1)
     device = spec.get("device", "cpu")
     t0 = time.monotonic()
-    if resume and (out / "checkpoint.pt").exists() and holds_run_of(out, spec):
+    if resume and RunFiles(out).checkpoint_path.exists() and holds_run_of(out, spec):
         result = resume_run(out, device=device, progress=False)
     else:
         demos = spec["demos"] if cfg.use_demos else None
@@ -104,9 +107,9 @@ def run_job(out: Path, spec: dict[str, Any], resume: bool = False) -> dict[str, 
     }
     if cfg.use_demos:
         summary["demos_fingerprint"] = demo_fingerprint(Path(spec["demos"]))
-    tmp = out / "done.json.tmp"
+    tmp = done_file(out).with_suffix(".json.tmp")
     tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    tmp.replace(out / "done.json")
+    tmp.replace(done_file(out))
     return summary
 
 

@@ -38,13 +38,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from experiments.run import REPO, Job, _env
+from dqfd.runlog import RunFiles
+from experiments.testbeds import DONE_NAME, REPO, Job, done_file, job_env
 
 RAY_VERSION = "2.61.0"  # the version tested here; pyproject's `ray` extra pins it
 INSTALL_HINT = f'--ray needs Ray: pip install "dqfd[ray]" (ray[default]=={RAY_VERSION})'
 # what a finished run ships back to the driver; checkpoint.pt and tb/ stay where they were made
-OUTPUTS = ("config.json", "metrics.csv", "episodes.csv", "evals.csv", "curve.png", "model.pt",
-           "done.json")
+OUTPUTS = (RunFiles.CONFIG, RunFiles.METRICS, RunFiles.EPISODES, RunFiles.EVALS, RunFiles.CURVE,
+           RunFiles.MODEL, DONE_NAME)
 # not shipped to the workers as code, beside what .gitignore lists (demo files go through the
 # object store)
 CODE_EXCLUDES = [".git/", ".venv/", "venv/", "**/__pycache__/", "experiments/results/", "*.h5",
@@ -153,10 +154,11 @@ def run_task(
     out = (Path(storage) if storage else scratch_dir() / "runs") / where
     t0 = time.monotonic()
     how = "trained"
-    if storage and (out / "done.json").exists() and holds_run_of(out, spec):
+    if storage and done_file(out).exists() and holds_run_of(out, spec):
         how = "found finished in --storage"
     else:
-        resumable = bool(storage) and (out / "checkpoint.pt").exists() and holds_run_of(out, spec)
+        checkpoint = RunFiles(out).checkpoint_path
+        resumable = bool(storage) and checkpoint.exists() and holds_run_of(out, spec)
         if resumable:
             how = "resumed from its checkpoint in --storage"
         elif out.exists():  # an earlier attempt's partial run, or another config's
@@ -184,9 +186,9 @@ def write_outputs(out: Path, files: dict[str, bytes]) -> None:
         shutil.rmtree(incoming)
     incoming.mkdir(parents=True)
     for name, data in files.items():
-        if name != "done.json":
+        if name != DONE_NAME:
             (incoming / name).write_bytes(data)
-    (incoming / "done.json").write_bytes(files["done.json"])  # last: it marks the run done
+    done_file(incoming).write_bytes(files[DONE_NAME])  # last: it marks the run done
     if out.exists():  # an interrupted local run's leftovers
         shutil.rmtree(out)
     os.replace(incoming, out)
@@ -231,7 +233,7 @@ def _log_path(job: Job) -> Path:
 
 
 def _init(ray: Any, opts: RayOptions, demo_bytes: int) -> None:
-    env_vars = {k: v for k, v in _env().items() if k in THREAD_ENV}
+    env_vars = {k: v for k, v in job_env().items() if k in THREAD_ENV}
     runtime_env = {"working_dir": str(REPO), "excludes": CODE_EXCLUDES, "env_vars": env_vars}
     quiet = {"log_to_driver": False, "logging_level": logging.WARNING}  # the grid prints its own
     # Ray's own default excludes (.git, .venv) warn on every start: CODE_EXCLUDES has them
@@ -347,14 +349,14 @@ class _Grid:
                   flush=True)  # fmt: skip
             return
         out = job.out
-        if not (Path(r["dir"]).resolve() == out.resolve() and (out / "done.json").exists()):
+        if not (Path(r["dir"]).resolve() == out.resolve() and done_file(out).exists()):
             write_outputs(out, r["files"])  # (--storage may be --root on a shared filesystem)
         _log_path(job).write_text(
             f"ray: {r['how']} on {r['node']} in {r['seconds']:.0f} s; "
             f"its run directory there: {r['dir']}\n"
         )
         t.done += 1
-        done = json.loads(r["files"]["done.json"])
+        done = json.loads(r["files"][DONE_NAME])
         how = "" if r["how"] == "trained" else f", {r['how']}"
         print(f"    done  {_label(job)} on {r['node']} in {r['seconds']:.0f} s: eval "
               f"{done['eval_mean']:.1f}, {done['episodes']} training episodes{how} "

@@ -20,69 +20,25 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
-CONFIGS = REPO / "experiments" / "configs"
-RUNS = REPO / "experiments" / "runs"
-
-
-@dataclass(frozen=True)
-class Testbed:
-    """One environment's comparison: what to run and how to score it."""
-
-    name: str
-    title: str
-    game: str
-    demos: str  # relative to the repository root
-    record: list[str]  # `dqfd record` arguments that make the demo file
-    presets: list[str]
-    seeds: list[int]
-    overrides: dict[str, Any] = field(default_factory=dict)
-    eval_episodes: int = 10
-    eval_max_steps: int | None = None
-    first_steps: int = 1000  # "return over the first N steps" of the tables
-
-    @property
-    def demo_path(self) -> Path:
-        return REPO / self.demos
-
-    def scaled(self, scale: float) -> Testbed:
-        """The same testbed with every budget (pre-training and steps) times `scale`."""
-        if scale == 1.0:
-            return self
-        o = dict(self.overrides)
-        for k in ("pretrain_updates", "steps"):
-            if k in o:
-                o[k] = max(1, int(round(o[k] * scale)))
-        first = max(1, int(round(self.first_steps * scale)))
-        return Testbed(**{**self.__dict__, "overrides": o, "first_steps": first})
-
-
-def load_testbed(name_or_path: str) -> Testbed:
-    """A testbed by name (experiments/configs/<name>.json) or JSON path; ValueError if bad."""
-    p = Path(name_or_path)
-    if not p.suffix:
-        p = CONFIGS / f"{name_or_path}.json"
-    if not p.exists():
-        known = ", ".join(sorted(q.stem for q in CONFIGS.glob("*.json")))
-        raise ValueError(f"{p}: no such testbed config (known: {known})")
-    try:
-        data = json.loads(p.read_text())
-        return Testbed(**data)
-    except (json.JSONDecodeError, TypeError) as e:
-        raise ValueError(f"{p}: not a valid testbed config: {e}") from None
-
-
-def run_dir(root: Path, testbed: str, preset: str, seed: int) -> Path:
-    return root / testbed / f"{preset}-s{seed}"
+from dqfd.runlog import RunFiles
+from experiments.testbeds import (
+    DONE_NAME,
+    REPO,
+    RUNS,
+    Job,
+    Testbed,
+    done_file,
+    job_env,
+    load_testbed,
+    run_dir,
+)
 
 
 def ensure_demos(tb: Testbed) -> None:
@@ -92,7 +48,7 @@ def ensure_demos(tb: Testbed) -> None:
     tb.demo_path.parent.mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, "-m", "cli", "record", *tb.record, "--out", str(tb.demo_path)]
     print(f"[{tb.name}] recording demos: {' '.join(cmd[2:])}", flush=True)
-    subprocess.run(cmd, cwd=REPO, check=True, env=_env())
+    subprocess.run(cmd, cwd=REPO, check=True, env=job_env())
 
 
 def check_finished_runs(tb: Testbed, root: Path) -> None:
@@ -102,7 +58,7 @@ def check_finished_runs(tb: Testbed, root: Path) -> None:
     if not tb.demo_path.exists():
         return
     now = demo_fingerprint(tb.demo_path)
-    for done in sorted((root / tb.name).glob("*/done.json")):
+    for done in sorted((root / tb.name).glob(f"*/{DONE_NAME}")):
         was = json.loads(done.read_text()).get("demos_fingerprint")
         if was is not None and was != now:
             raise ValueError(
@@ -137,42 +93,6 @@ def measure_random(tb: Testbed, root: Path, episodes: int = 10) -> dict[str, Any
     return result
 
 
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", SDL_VIDEODRIVER="dummy",
-               SDL_AUDIODRIVER="dummy", PYTHONPATH=str(REPO))  # fmt: skip
-    return env
-
-
-@dataclass
-class Job:
-    testbed: Testbed
-    preset: str
-    seed: int
-    out: Path
-    device: str = "cpu"
-    resume: bool = False  # continue from the checkpoint in `out`
-
-    def spec(self) -> dict[str, Any]:
-        """What `experiments.job` needs to train and evaluate this run."""
-        return {
-            "preset": self.preset,
-            "seed": self.seed,
-            "game": self.testbed.game,
-            "demos": str(self.testbed.demo_path),
-            "overrides": self.testbed.overrides,
-            "eval_episodes": self.testbed.eval_episodes,
-            "eval_max_steps": self.testbed.eval_max_steps,
-            "device": self.device,
-            "resume": self.resume,
-        }
-
-    def command(self) -> list[str]:
-        nice = ["nice", "-n", "10"] if shutil.which("nice") else []
-        spec = json.dumps(self.spec())
-        return [*nice, sys.executable, "-m", "experiments.job", str(self.out), spec]
-
-
 def plan(testbeds: list[Testbed], root: Path, device: str = "cpu") -> list[Job]:
     """Every (testbed, seed, preset) not yet done, testbed by testbed, seed-major."""
     jobs = []
@@ -180,7 +100,7 @@ def plan(testbeds: list[Testbed], root: Path, device: str = "cpu") -> list[Job]:
         for seed in tb.seeds:
             for p in tb.presets:
                 out = run_dir(root, tb.name, p, seed)
-                if not (out / "done.json").exists():
+                if not done_file(out).exists():
                     jobs.append(Job(tb, p, seed, out, device))
     return jobs
 
@@ -189,7 +109,7 @@ def resumable(job: Job) -> bool:
     """Whether `job.out` holds a checkpoint of exactly this job's config."""
     from experiments.job import holds_run_of
 
-    return (job.out / "checkpoint.pt").exists() and holds_run_of(job.out, job.spec())
+    return RunFiles(job.out).checkpoint_path.exists() and holds_run_of(job.out, job.spec())
 
 
 def execute(jobs: list[Job], parallel: int) -> int:
@@ -208,7 +128,7 @@ def execute(jobs: list[Job], parallel: int) -> int:
                     shutil.rmtree(job.out)
             job.out.parent.mkdir(parents=True, exist_ok=True)
             log = (job.out.parent / f"{job.out.name}.log").open("wb")
-            proc = subprocess.Popen(job.command(), cwd=REPO, env=_env(), stdout=log,
+            proc = subprocess.Popen(job.command(), cwd=REPO, env=job_env(), stdout=log,
                                     stderr=subprocess.STDOUT)  # fmt: skip
             started += 1
             how = " (resuming its checkpoint)" if job.resume else ""
@@ -226,7 +146,7 @@ def execute(jobs: list[Job], parallel: int) -> int:
                 print(f"    interrupted {job.testbed.name} {job.preset} seed {job.seed}; it runs "
                       "again next time", flush=True)  # fmt: skip
             elif proc.returncode == 0:
-                done = json.loads((job.out / "done.json").read_text())
+                done = json.loads(done_file(job.out).read_text())
                 print(f"    done  {job.testbed.name} {job.preset} seed {job.seed} in {dt:.0f} s: "
                       f"eval {done['eval_mean']:.1f}, {done['episodes']} training episodes",
                       flush=True)  # fmt: skip

@@ -15,7 +15,6 @@ and `versus_demo_table(...)` gives the one-row-per-game table the README leads w
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from dataclasses import dataclass
@@ -24,7 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from experiments.run import Testbed
+from dqfd.runlog import RunFiles, read_csv
+from experiments.stats import fmt_ci, mean_ci, t975
+from experiments.testbeds import CONFIGS, Testbed, done_file, run_dir
 
 
 @dataclass
@@ -71,14 +72,11 @@ def load_curves(root: Path, tb: Testbed) -> dict[str, list[EvalCurve]]:
     out: dict[str, list[EvalCurve]] = {}
     for p in tb.presets:
         for s in tb.seeds:
-            d = root / tb.name / f"{p}-s{s}"
-            if not (d / "done.json").exists() or not (d / "evals.csv").exists():
+            d = RunFiles(run_dir(root, tb.name, p, s))
+            rows = read_csv(d.evals_path)
+            if not done_file(d.path).exists() or not rows:
                 continue
-            with (d / "evals.csv").open(newline="") as f:
-                rows = list(csv.DictReader(f))
-            if not rows:
-                continue
-            done = json.loads((d / "done.json").read_text())
+            done = json.loads(done_file(d.path).read_text())
             pos = np.array([int(r["position"]) for r in rows])
             ret = np.array([float(r["return"]) for r in rows])
             xs = np.unique(pos)
@@ -98,8 +96,6 @@ def first_pass(position: np.ndarray, score: np.ndarray, level: float) -> int | N
 
 def mean_over_seeds(runs: list[EvalCurve]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(positions every run has, mean over seeds, 95% t half-width) of the evaluation means."""
-    from experiments.analyze import t975
-
     common = sorted(set.intersection(*(set(r.position.tolist()) for r in runs)))
     x = np.array(common, dtype=np.int64)
     m = np.array([[r.mean[np.searchsorted(r.position, v)] for v in common] for r in runs])
@@ -120,9 +116,7 @@ def describe_position(pos: int | None, pretrain: int) -> str:
 
 
 def _ci(values: list[float]) -> str:
-    from experiments.analyze import _fmt, mean_ci
-
-    return _fmt(*mean_ci(values))
+    return fmt_ci(*mean_ci(values))
 
 
 def analyze_versus(tb: Testbed, root: Path, results: Path) -> dict[str, Any] | None:
@@ -214,8 +208,6 @@ _WORDS = {"above": "above", "below": "below", "within": "not told apart from"}
 def _side(values: list[float], level: float) -> str:
     """"above" or "below" `level` when the 95% t-interval of `values`' mean is wholly on that
     side, else "within" (one value, no interval: its side)."""
-    from experiments.analyze import mean_ci
-
     m, h = mean_ci(values)
     h = 0.0 if h != h else h
     return "above" if m - h > level else "below" if m + h < level else "within"
@@ -254,8 +246,6 @@ def versus_demo_table(summaries: list[dict[str, Any]]) -> str:
 def write_versus_demo(results: Path) -> str:
     """results/versus-demo.md: `versus_demo_table` of every testbed analyzed so far (their
     <testbed>_vs_demo.json), in the order of experiments/configs/."""
-    from experiments.run import CONFIGS
-
     names = [p.stem for p in sorted(CONFIGS.glob("*.json"))]
     found = {p.name[: -len("_vs_demo.json")]: p for p in results.glob("*_vs_demo.json")}
     order = [n for n in names if n in found] + sorted(set(found) - set(names))

@@ -12,7 +12,8 @@ import pytest
 import torch
 
 from experiments import analyze, run
-from experiments.analyze import Run, catch_up, curve, mean_ci, window_mean
+from experiments.analyze import Run, catch_up, curve, window_mean
+from experiments.stats import mean_ci
 
 
 def _run(steps: list[int], returns: list[float], done_steps: int = 1000) -> Run:
