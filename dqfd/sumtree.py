@@ -15,7 +15,7 @@ positive leaf, or +inf when there is none.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -97,8 +97,29 @@ def _set_loop(sums, mins, offs, k, idx, vals):  # pragma: no cover - compiled
         set_one_jit(sums, mins, offs, k, idx[i], vals[i])
 
 
-find_jit = jit(_find_loop)  # also called from the replay's compiled sampling loop
+def _top_loop(sums, mins, offs):  # pragma: no cover - compiled
+    """(sum, min) of the top level: the total of all leaves and the smallest positive one."""
+    total = 0.0
+    low = np.inf
+    for j in range(offs[-2], offs[-1]):
+        total += sums[j]
+        low = min(low, mins[j])
+    return total, low
+
+
+find_jit = jit(_find_loop)  # also called from other compiled loops (the priority sampler)
+top_jit = jit(_top_loop)
 _set_jit = jit(_set_loop)
+
+
+class TreeArrays(NamedTuple):
+    """The flat arrays of a tree, for compiled loops: pass them to `find_jit`, `top_jit` and
+    `set_one_jit`, and change them only through `set_one_jit`."""
+
+    sums: np.ndarray  # float64, every level's sums, level 0 (the leaves) first
+    mins: np.ndarray  # float64, the same layout, +inf for zero leaves
+    offs: np.ndarray  # int64, where each level starts (one more entry than levels)
+    fanout: int
 
 
 class SumTree:
@@ -130,6 +151,11 @@ class SumTree:
         # (rows, K) views: row j of level l holds the K children of entry j of level l+1.
         self._sum2d = [a.reshape(-1, k) for a in self._sum]
         self._min2d = [a.reshape(-1, k) for a in self._min]
+
+    @property
+    def arrays(self) -> TreeArrays:
+        """The flat arrays compiled loops walk (see `TreeArrays`)."""
+        return TreeArrays(self._sums, self._mins, self._offs, self.fanout)
 
     @property
     def nbytes(self) -> int:
@@ -167,11 +193,15 @@ class SumTree:
         if not np.all(np.isfinite(values)) or (values.size and values.min() < 0):
             raise ValueError("sum tree update: values must be finite and non-negative")
 
-    def set(self, indices: np.ndarray, values: np.ndarray) -> None:
+    def set(self, indices: np.ndarray, values: np.ndarray, validate: bool = True) -> None:
         """Set leaves `indices` to `values` (>= 0) and refresh their ancestors.
 
-        With repeated indices the last value wins.
+        With repeated indices the last value wins. `validate=False` converts and checks
+        nothing: for 1-D int64 `indices` and float64 `values` that are valid by construction.
         """
+        if not validate:
+            self._set_unchecked(indices, values)
+            return
         idx = np.ascontiguousarray(indices, np.int64).ravel()
         vals = np.ascontiguousarray(values, np.float64).ravel()
         self._check(idx, vals)
