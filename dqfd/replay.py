@@ -14,22 +14,22 @@ sampled with a partial target; that delays it by up to n steps. When the ring ov
 oldest records, the few transitions whose frame stacks would reach into overwritten frames
 stop being sampleable.
 
-New agent transitions and demos enter at the largest priority seen so far (demos at least
-eps_demo + 1). Sampling draws each of the B slots independently with P(i) = p_i^a / sum p^a.
-Importance weights are (N P(i))^-beta normalized by the largest weight any sampleable
-transition could get (the smallest P over the buffer), as in Schaul et al.
+Priorities (`dqfd.priorities`): new agent transitions and demos enter at the largest priority
+seen so far (demos at least eps_demo + 1). Sampling draws each of the B slots independently
+with P(i) = p_i^a / sum p^a. Importance weights are (N P(i))^-beta normalized by the largest
+weight any sampleable transition could get (the smallest P over the buffer), as in Schaul et al.
 
-Memory: one frame plus a 16-byte record per stored frame, plus the sum/min tree (about 17
-bytes per slot): 7089 B per Atari transition at 1M capacity. The compiled (numba) loops do
-the tree walks and index arithmetic. Copying the 2*stack+1 frames per sample is most of a
-sample's time and is bound by one core's memory bandwidth: numpy's `take` does it on one
-thread, or, with `gather_threads=k > 1`, a compiled loop splits the batch over k threads.
-The first use compiles the loops (a few seconds, cached on disk afterwards).
+Memory: one frame plus a 16-byte record per stored frame (`dqfd.replay_kernels`), plus the
+sum/min tree (about 17 bytes per slot): 7089 B per Atari transition at 1M capacity. The
+compiled (numba) loops do the tree walks and index arithmetic. Copying the 2*stack+1 frames
+per sample is most of a sample's time and is bound by one core's memory bandwidth: numpy's
+`take` does it on one thread, or, with `gather_threads=k > 1`, a compiled loop splits the
+batch over k threads. The first use compiles the loops (a few seconds, cached on disk
+afterwards).
 """
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -38,140 +38,23 @@ import numpy as np
 
 from datasets.env import log_reward
 from datasets.format import Episode
-from dqfd.sumtree import (
-    HAVE_NUMBA,
-    SumTree,
-    find_jit,
-    jit,
-    numba,
-    resolve_backend,
-    set_one_jit,
+from dqfd.priorities import Priorities
+from dqfd.replay_kernels import (
+    DEMO,
+    NTERM,
+    READY,
+    RECORD,
+    TERM,
+    TRUNC,
+    copy_rows_par,
+    index_jit,
+    index_numpy,
+    max_copy_threads,
+    start_numba_threads,
 )
-
-# Record flag bits.
-TERM = 1  # the step from this record terminated the episode
-TRUNC = 2  # the step from this record truncated the episode (time limit, or cut by the caller)
-DEMO = 4  # a demonstration record
-NTERM = 8  # the episode terminated within this transition's n-step window
-READY = 16  # this record is a sampleable transition
+from dqfd.sumtree import SumTree, resolve_backend
 
 STATE_VERSION = 1
-
-
-# Everything but the frame, one 16-byte record per frame: a sample touches one cache line.
-RECORD = np.dtype(
-    [
-        ("act", np.int32),
-        ("rew", np.float32),  # 1-step reward as stored
-        ("nret", np.float32),  # n-step return
-        ("nstep", np.uint8),  # m, the steps the n-step return covers
-        ("back", np.uint8),  # steps since the episode's first frame, capped at 255
-        ("flags", np.uint8),
-    ],
-    align=True,
-)
-
-
-def _index_loop(g, d, c, s, rec, gpow, gamma, idx, out_act, out_rew, out_nret, out_disc,
-                out_ndisc, out_demo):  # fmt: skip  # pragma: no cover - compiled
-    """Frame ids of each sample's s_t stack, s_{t+1} and s_{t+m} stack, and its scalars."""
-    for i in range(g.shape[0]):
-        gi = g[i]
-        x = rec[gi]
-        b = np.int64(x.back)
-        for j in range(s + 1):
-            off = max(j - (s - 1), -b)
-            idx[i, j] = d + (gi - d + off) % c if gi >= d else gi + off
-        m = np.int64(x.nstep)
-        r = d + (gi - d + m) % c if gi >= d else gi + m
-        br = np.int64(rec[r].back)
-        for j in range(s):
-            off = max(j - (s - 1), -br)
-            idx[i, s + 1 + j] = d + (r - d + off) % c if r >= d else r + off
-        f = x.flags
-        out_act[i] = x.act
-        out_rew[i] = x.rew
-        out_nret[i] = x.nret
-        out_disc[i] = 0.0 if f & TERM else gamma
-        out_ndisc[i] = 0.0 if f & NTERM else gpow[m]
-        out_demo[i] = (f & DEMO) != 0
-
-
-_index_jit = jit(_index_loop)
-
-
-def _sample_loop(u, sums, mins, offs, k, beta, g, w, d, c, s, rec, gpow, gamma, idx, out_act,
-                 out_rew, out_nret, out_disc, out_ndisc, out_demo):  # fmt: skip  # pragma: no cover
-    """Proportional draws for uniforms u in [0, 1), their weights, then `_index_loop`."""
-    total = 0.0
-    low = np.inf
-    for j in range(offs[-2], offs[-1]):
-        total += sums[j]
-        low = min(low, mins[j])
-    for i in range(u.shape[0]):
-        u[i] *= total
-    find_jit(sums, offs, k, u, g)
-    for i in range(g.shape[0]):
-        w[i] = (low / sums[g[i]]) ** beta  # (P_min / P_i)^beta: 1/total cancels
-    _index_jit(g, d, c, s, rec, gpow, gamma, idx, out_act, out_rew, out_nret, out_disc,
-               out_ndisc, out_demo)  # fmt: skip
-
-
-_sample_jit = jit(_sample_loop)
-
-
-def _update_loop(idx, td, rec, eps_d, eps_a, alpha, sums, mins, offs, k):  # pragma: no cover
-    """Priority update by each slot's own demo flag; -1 for a bad index, -2 for a bad error."""
-    n = rec.shape[0]
-    for i in range(idx.shape[0]):
-        if idx[i] < 0 or idx[i] >= n:
-            return -1.0
-        if not np.isfinite(td[i]):
-            return -2.0
-    max_p = 0.0
-    for i in range(idx.shape[0]):
-        f = rec[idx[i]].flags
-        if f & READY:
-            p = abs(td[i]) + (eps_d if f & DEMO else eps_a)
-            max_p = max(max_p, p)
-            set_one_jit(sums, mins, offs, k, idx[i], p**alpha)
-    return max_p
-
-
-_update_jit = jit(_update_loop)
-
-
-def _copy_rows_loop(src, idx, out, parts):  # pragma: no cover - compiled
-    """out[i] = src[idx[i]] for rows of bytes, in `parts` contiguous chunks run in parallel.
-
-    The chunk count picks the threads: numba.set_num_threads would also change torch's
-    thread count, since both use the same OpenMP runtime.
-    """
-    n, w = idx.shape[0], src.shape[1]
-    for p in numba.prange(parts):
-        for i in range(p * n // parts, (p + 1) * n // parts):
-            a, o = src[idx[i]], out[i]
-            for q in range(w):
-                o[q] = a[q]
-
-
-def _start_numba_threads() -> None:
-    """Start numba's thread pool, keeping torch's thread count.
-
-    Starting the pool sets OpenMP's thread count to numba's, and torch reads that same count.
-    """
-    from numba.np.ufunc import parallel
-
-    torch = sys.modules.get("torch")
-    before = torch.get_num_threads() if torch is not None else None
-    parallel._launch_threads()
-    if before is not None:
-        torch.set_num_threads(before)
-
-
-_copy_rows_par = (
-    numba.njit(cache=True, nogil=True, parallel=True)(_copy_rows_loop) if HAVE_NUMBA else None
-)
 
 
 @dataclass
@@ -248,6 +131,7 @@ class PrioritizedReplay:
         self.seed = int(seed)
         self.backend = resolve_backend(backend)
         self.gather_threads = gather_threads
+        self._prio = Priorities(self.alpha, self.eps_demo, self.eps_agent, self.backend)
         self._rng = np.random.default_rng(seed)
         self._stacked = len(obs_shape) >= 2
         self._gpow = self.gamma ** np.arange(self.n_step + 1, dtype=np.float64)
@@ -256,12 +140,15 @@ class PrioritizedReplay:
         self._t = 0  # records ever written into the ring (monotone)
         self._n_ready = 0
         self._n_demo = 0
-        self._max_p = 1.0
         self._open = False  # an agent episode is running
         self._e0 = 0  # monotone index of the running episode's first record
         self._len = 0  # steps of the running episode
         self._frames: np.ndarray | None = None
-        self.tree: SumTree | None = None
+
+    @property
+    def tree(self) -> SumTree | None:
+        """The priorities' sum tree of p^alpha per slot (None before any data)."""
+        return self._prio.tree
 
     @property
     def gather_threads(self) -> int:
@@ -272,10 +159,9 @@ class PrioritizedReplay:
     def gather_threads(self, k: int) -> None:
         if int(k) < 1:
             raise ValueError(f"gather_threads must be at least 1, got {k}")
-        cap = numba.config.NUMBA_NUM_THREADS if self.backend == "numba" else 1
-        self._gather_threads = min(int(k), cap)
+        self._gather_threads = min(int(k), max_copy_threads(self.backend))
         if self._gather_threads > 1:
-            _start_numba_threads()
+            start_numba_threads()
 
     # ----------------------------------------------------------------- storage
     def _config(self) -> dict[str, Any]:
@@ -306,7 +192,7 @@ class PrioritizedReplay:
         self._nstep = self._rec["nstep"]
         self._back = self._rec["back"]
         self._flags = self._rec["flags"]
-        self.tree = SumTree(n, backend=self.backend)
+        self._prio.reset(n)
 
     def _arrays(self) -> dict[str, np.ndarray]:
         return {
@@ -324,16 +210,11 @@ class PrioritizedReplay:
         """Bytes of every array the buffer holds (frames, per-record fields, tree)."""
         if self._frames is None:
             return 0
-        return int(self._frames.nbytes + self._rec.nbytes + self.tree.nbytes)
+        return int(self._frames.nbytes + self._rec.nbytes + self._prio.nbytes)
 
     def _slot(self, k: np.ndarray | int) -> np.ndarray | int:
         """Slot id of monotone ring record k."""
         return self._D + k % self.capacity
-
-    def _wrap(self, g: np.ndarray, off: np.ndarray) -> np.ndarray:
-        """Slot `off` records after slot g, within g's region (ring slots wrap)."""
-        d, c = self._D, self.capacity
-        return np.where(g >= d, d + (g - d + off) % c, g + off)
 
     # ------------------------------------------------------------------- demos
     def _episode_records(
@@ -403,9 +284,7 @@ class PrioritizedReplay:
         recs = [self._episode_records(ep, i, reward_fn) for i, ep in enumerate(episodes)]
         if not recs:
             return
-        p0 = max(self._max_p, self.eps_demo + 1.0)
-        self._max_p = p0
-        leaf = p0**self.alpha
+        self._prio.admit_demos()
         if not self.demo_permanent:
             if self._frames is None:
                 self._alloc(0)
@@ -413,11 +292,12 @@ class PrioritizedReplay:
                 t0 = self._t
                 self._ring_write(rec)
                 ks = t0 + np.flatnonzero(rec["flags"] & READY)
-                self._make_ready(ks, leaf)
+                self._make_ready(ks)
             return
         d_old = self._D
         total = d_old + sum(len(r["flags"]) for r in recs)
-        old_arrays = old_leaves = None
+        old_arrays = None
+        old_leaves = np.zeros(0)
         if d_old:  # demos added by an earlier call keep their records and priorities
             old_arrays = {k: v[:d_old].copy() for k, v in self._arrays().items()}
             old_leaves = self.tree.leaves[:d_old].copy()
@@ -435,11 +315,7 @@ class PrioritizedReplay:
                 arrays[name][pos : pos + n1] = a
             pos += n1
         ready = (self._flags[:total] & READY) != 0
-        leaves = np.zeros(total + self.capacity)
-        leaves[:total][ready] = leaf
-        if old_leaves is not None:
-            leaves[:d_old] = old_leaves
-        self.tree.build(leaves)
+        self._prio.rebuild(old_leaves, enter=np.flatnonzero(ready))
         self._n_ready = self._n_demo = int(ready.sum())
 
     # ------------------------------------------------------------------- agent
@@ -462,7 +338,7 @@ class PrioritizedReplay:
             self._n_ready -= int(ready.sum())
             self._n_demo -= int(((fl[ready] & DEMO) != 0).sum())
             self._flags[s] &= ~np.uint8(READY)
-            self.tree.set(s, np.zeros(s.shape[0]))
+            self._prio.clear(s)
 
     def _lookback_ok(self, ks: np.ndarray) -> np.ndarray:
         """Whether the frames that transitions `ks` (monotone) stack are still in the ring."""
@@ -496,8 +372,8 @@ class PrioritizedReplay:
             if bad.size:
                 self._clear(self._slot(bad))
 
-    def _make_ready(self, ks: np.ndarray, leaf: float) -> None:
-        """Make ring transitions `ks` (monotone) sampleable at leaf value `leaf`."""
+    def _make_ready(self, ks: np.ndarray) -> None:
+        """Make ring transitions `ks` (monotone) sampleable at the entry priority."""
         ks = ks[self._lookback_ok(ks)]
         if ks.size == 0:
             return
@@ -506,7 +382,7 @@ class PrioritizedReplay:
         self._flags[g] = fl | READY
         self._n_ready += ks.size
         self._n_demo += int(((fl & DEMO) != 0).sum())
-        self.tree.set(g, np.full(ks.size, leaf))
+        self._prio.enter(g)
 
     def _finalize(self, lo: int, hi: int, end: int, terminated: bool) -> None:
         """Compute n-step targets of ring transitions lo..hi-1 of an episode that ended.
@@ -526,14 +402,14 @@ class PrioritizedReplay:
         self._nstep[g] = m
         if terminated:
             self._flags[g[ks + m == end]] |= NTERM
-        self._make_ready(ks, self._max_p**self.alpha)
+        self._make_ready(ks)
 
     def _unready_one(self, g: int, flags: int) -> None:
         """`_clear` for one slot whose flags are `flags` (READY set)."""
         self._n_ready -= 1
         self._n_demo -= 1 if flags & DEMO else 0
         self._flags[g] = flags & ~READY
-        self.tree._set_unchecked(np.array([g]), np.zeros(1))
+        self._prio.clear_one(g)
 
     def _write_one(self, frame: np.ndarray, back: int) -> None:
         """Write one record at the ring's head (the per-step agent path)."""
@@ -565,7 +441,7 @@ class PrioritizedReplay:
             return  # its stack already reaches into overwritten frames
         self._flags[g] |= READY
         self._n_ready += 1
-        self.tree._set_unchecked(np.array([g]), np.array([self._max_p**self.alpha]))
+        self._prio.enter_one(g)
 
     def _close_truncated(self) -> None:
         """End the running episode as truncated (bootstrap from its last frame)."""
@@ -643,78 +519,30 @@ class PrioritizedReplay:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
         if self._n_ready == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        tree = self.tree
-        if tree.total <= 0:
+        if self._prio.total <= 0:
             raise ValueError("every priority is zero (eps_agent=0 and zero TD errors?)")
-        if demo_count is None and self.backend == "numba":
-            return self._gather(None, self._rng.random(b), float(beta))
         if demo_count is None:
-            total = tree.total
-            slots = tree.find(self._rng.random(b) * total)
-            prob = tree.get(slots) / total
-            p_min = tree.min / total
+            slots, weights = self._prio.sample(self._rng, b, float(beta))
         else:
-            slots, prob, p_min = self._sample_split(b, int(demo_count))
-        weights = (p_min / prob) ** float(beta)
-        batch = self._gather(slots)
-        batch.weights = weights.astype(np.float32)
-        return batch
-
-    def _sample_split(self, b: int, k: int) -> tuple[np.ndarray, np.ndarray, float]:
-        if not self.demo_permanent:
-            raise ValueError("demo_count needs demo_permanent=True (demos in their own slots)")
-        if not 0 <= k <= b:
-            raise ValueError(f"demo_count must be in 0..{b}, got {k}")
-        tree, d, n = self.tree, self._D, self._D + self.capacity
-        s_demo, s_agent = tree.sum_range(0, d), tree.sum_range(d, n)
-        if k > 0 and s_demo <= 0:
-            raise ValueError("demo_count > 0 but the buffer holds no demo transitions")
-        if k < b and s_agent <= 0:
-            raise ValueError("demo_count < batch_size but the buffer holds no agent transitions")
-        want_demo = np.arange(b) < k
-        u = np.where(want_demo, 0.0, s_demo) + self._rng.random(b) * np.where(
-            want_demo, s_demo, s_agent
-        )
-        slots = tree.find(u)
-        wrong = (slots < d) != want_demo  # rounding at the region boundary: draw again
-        while wrong.any():
-            i = np.flatnonzero(wrong)
-            u[i] = np.where(want_demo[i], 0.0, s_demo) + self._rng.random(i.size) * np.where(
-                want_demo[i], s_demo, s_agent
+            if not self.demo_permanent:
+                raise ValueError("demo_count needs demo_permanent=True (demos in their own slots)")
+            slots, weights = self._prio.sample_split(
+                self._rng, b, int(demo_count), self._D, float(beta)
             )
-            slots[i] = tree.find(u[i])
-            wrong = (slots < d) != want_demo
-        frac = np.where(want_demo, k / b, (b - k) / b)
-        prob = frac * tree.get(slots) / np.where(want_demo, s_demo, s_agent)
-        cands = []
-        if k > 0:
-            cands.append(k / b * tree.min_range(0, d) / s_demo)
-        if k < b:
-            cands.append((b - k) / b * tree.min_range(d, n) / s_agent)
-        return slots, prob, min(cands)
+        return self._gather(slots, weights.astype(np.float32))
 
-    def _gather(
-        self, g: np.ndarray | None, u: np.ndarray | None = None, beta: float = 0.0
-    ) -> Batch:
-        """The batch for slots `g`; or, given uniforms `u` (numba), draw the slots too."""
+    def _gather(self, g: np.ndarray, weights: np.ndarray) -> Batch:
+        """The batch for slots `g` with importance weights `weights`."""
         s = self.frame_stack
-        b = g.shape[0] if u is None else u.shape[0]
-        weights = np.ones(b, np.float32)
+        b = g.shape[0]
         idx = np.empty((b, 2 * s + 1), np.int64)
         actions = np.empty(b, np.int64)
         rewards, n_returns = np.empty(b, np.float32), np.empty(b, np.float32)
         discounts, n_discounts = np.empty(b, np.float32), np.empty(b, np.float32)
         is_demo = np.empty(b, bool)
         outs = (idx, actions, rewards, n_returns, discounts, n_discounts, is_demo)
-        if u is not None:
-            g, w, t = np.empty(b, np.int64), np.empty(b, np.float64), self.tree
-            head = (u, t._sums, t._mins, t._offs, t.fanout, beta, g, w)
-            _sample_jit(*head, self._D, self.capacity, s, self._rec, self._gpow, self.gamma, *outs)
-            weights = w.astype(np.float32)
-        elif self.backend == "numba":
-            _index_jit(g, self._D, self.capacity, s, self._rec, self._gpow, self.gamma, *outs)
-        else:
-            self._index_numpy(g, *outs)
+        index = index_jit if self.backend == "numba" else index_numpy
+        index(g, self._D, self.capacity, s, self._rec, self._gpow, self.gamma, *outs)
         block = self._copy_frames(idx.ravel()).reshape(b, 2 * s + 1, *self.obs_shape)
         if self._stacked:
             obs, next_obs, n_next = block[:, :s], block[:, 1 : s + 1], block[:, s + 1 :]
@@ -740,28 +568,8 @@ class PrioritizedReplay:
             return self._frames2d.take(rows, axis=0)
         out = np.empty((rows.size, *self.obs_shape), self.obs_dtype)
         flat = out.reshape(rows.size, -1).view(np.uint8)
-        _copy_rows_par(self._bytes2d, rows, flat, self.gather_threads)
+        copy_rows_par(self._bytes2d, rows, flat, self.gather_threads)
         return out
-
-    def _index_numpy(self, g, idx, actions, rewards, n_returns, discounts, n_discounts, is_demo):
-        """`_index_loop`, vectorized over the batch."""
-        s = self.frame_stack
-        back = self._back[g].astype(np.int64)
-        m = self._nstep[g].astype(np.int64)
-        offs = np.maximum(np.arange(-(s - 1), 2)[None, :], -back[:, None])
-        idx[:, : s + 1] = self._wrap(g[:, None], offs)
-        r = self._wrap(g, m)
-        offs_n = np.maximum(
-            np.arange(-(s - 1), 1)[None, :], -self._back[r].astype(np.int64)[:, None]
-        )
-        idx[:, s + 1 :] = self._wrap(r[:, None], offs_n)
-        fl = self._flags[g]
-        actions[:] = self._act[g]
-        rewards[:] = self._rew[g]
-        n_returns[:] = self._nret[g]
-        discounts[:] = np.where(fl & TERM, 0.0, self.gamma)
-        n_discounts[:] = np.where(fl & NTERM, 0.0, self._gpow[m])
-        is_demo[:] = (fl & DEMO) != 0
 
     def update_priorities(self, indices: np.ndarray, td_errors: np.ndarray) -> None:
         """Set p = |delta| + (eps_demo if the slot holds a demo else eps_agent).
@@ -772,29 +580,8 @@ class PrioritizedReplay:
         td = np.ascontiguousarray(td_errors, np.float64).ravel()
         if idx.shape != td.shape:
             raise ValueError(f"update_priorities: {idx.size} indices but {td.size} TD errors")
-        if self.backend == "numba" and self.tree is not None:
-            t = self.tree
-            args = (self.eps_demo, self.eps_agent, self.alpha, t._sums, t._mins, t._offs, t.fanout)
-            max_p = _update_jit(idx, td, self._rec, *args)
-            if max_p == -1.0:
-                raise ValueError("update_priorities: slot index out of range")
-            if max_p == -2.0:
-                raise ValueError("update_priorities: non-finite TD error")
-            self._max_p = max(self._max_p, max_p)
-            return
-        if self.tree is None or (idx.size and (idx.min() < 0 or idx.max() >= self.tree.size)):
-            raise ValueError("update_priorities: slot index out of range")
-        if not np.all(np.isfinite(td)):
-            raise ValueError("update_priorities: non-finite TD error")
-        fl = self._flags[idx]
-        ready = (fl & READY) != 0
-        if not ready.any():
-            return
-        if not ready.all():
-            fl, idx, td = fl[ready], idx[ready], td[ready]
-        p = np.abs(td) + np.where(fl & DEMO, self.eps_demo, self.eps_agent)
-        self._max_p = max(self._max_p, float(p.max()))
-        self.tree._set_unchecked(idx, p**self.alpha)
+        kinds = None if self._frames is None else self._flags
+        self._prio.update(idx, td, kinds, DEMO, READY)
 
     # ------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:
@@ -811,7 +598,7 @@ class PrioritizedReplay:
             "t": self._t,
             "n_ready": self._n_ready,
             "n_demo": self._n_demo,
-            "max_priority": self._max_p,
+            "max_priority": self._prio.max_priority,
             "episode": {"open": self._open, "e0": self._e0, "len": self._len},
             "rng": self._rng.bit_generator.state,
             "allocated": self._frames is not None,
@@ -835,22 +622,22 @@ class PrioritizedReplay:
         if diff:
             raise ValueError("replay state does not match this buffer: " + "; ".join(diff))
         self._frames = None
-        self.tree = None
+        self._prio = Priorities(self.alpha, self.eps_demo, self.eps_agent, self.backend)
         if d["allocated"]:
             self._alloc(int(d["demo_records"]))
             arrays = self._arrays()
             used = self._D + min(int(d["t"]), self.capacity)
             for name, a in arrays.items():
                 a[:used] = d[name]
-            leaves = np.zeros(self.tree.size)
-            leaves[:used] = d["leaves"]
-            self.tree.build(leaves)
+            leaves = np.zeros(used)
+            leaves[:] = d["leaves"]  # the same shape check as the arrays above
+            self._prio.rebuild(leaves)
         else:
             self._D = 0
         self._t = int(d["t"])
         self._n_ready = int(d["n_ready"])
         self._n_demo = int(d["n_demo"])
-        self._max_p = float(d["max_priority"])
+        self._prio.max_priority = float(d["max_priority"])
         ep = d["episode"]
         self._open, self._e0, self._len = bool(ep["open"]), int(ep["e0"]), int(ep["len"])
         self._rng = np.random.default_rng()
