@@ -8,14 +8,17 @@ every earlier one readable. A writer holds the file's lock (datasets/locks.py) u
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import h5py
 import numpy as np
 
 from datasets.digests import ATTRS_DIGEST, DATA_DIGEST, attrs_digest, data_digest
+from datasets.diskfull import GuardedFile
 from datasets.env import EnvSettings, log_reward
 from datasets.format import (
     COLUMN_CHUNK_ROWS,
@@ -83,7 +86,7 @@ class DemoWriter:
                 self.next_index = existing.next_index
                 self.version = existing.version
         else:
-            with h5py.File(self.path, "w") as f:
+            with guarded_h5(self.path, "w") as f:
                 f.attrs["format"] = FORMAT
                 f.attrs["format_version"] = version
                 f.attrs["settings"] = settings_json(settings, version)
@@ -99,7 +102,7 @@ class DemoWriter:
         """Write one finished episode as a new group; returns its index."""
         check_episode(episode, self.settings)
         index = self.next_index
-        with self.lock.writing(), h5py.File(self.path, "a") as f:
+        with self.lock.writing(), guarded_h5(self.path, "r+") as f:
             tmp = f"_writing_{index}"
             n = 0
             while tmp in f.keys():  # left by an interrupted write; readers ignore it
@@ -129,6 +132,24 @@ class DemoWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+@contextlib.contextmanager
+def guarded_h5(path: Path, mode: str) -> Iterator[h5py.File]:
+    """`h5py.File(path, mode)` ("w" creates, "r+" appends) written through a GuardedFile: a
+    full disk raises DiskFullError (`No space left on device: PATH`) once HDF5 has closed
+    the file, which holds what it held when the first write failed (datasets/diskfull.py)."""
+    raw = GuardedFile(path, "w+b" if mode == "w" else "r+b")
+    try:
+        with h5py.File(raw, mode) as f:
+            try:
+                yield f
+            except BaseException:
+                if raw.error is None:
+                    raise
+        raw.raise_error()  # after the close, so that HDF5 is never left half-closed
+    finally:
+        raw.close()
 
 
 def check_episode(ep: Episode, settings: EnvSettings) -> None:

@@ -10,6 +10,7 @@ and never written over a good checkpoint.
 
 from __future__ import annotations
 
+import io
 import os
 import zipfile
 from pathlib import Path
@@ -17,6 +18,8 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from datasets.diskfull import disk_error
 
 
 class CheckpointError(ValueError):
@@ -74,15 +77,49 @@ def nonfinite(tree: Any, where: str = "") -> str | None:
     return None
 
 
+def _disk_write(f: io.BufferedWriter, data: bytes | memoryview) -> int:
+    """One write of torch.save's bytes (tests replace it to fill the disk)."""
+    return f.write(data)
+
+
+class _SaveFile:
+    """The file torch.save writes to, keeping the OSError of a failed write: torch turns it
+    into a RuntimeError without the errno ("unexpected pos 28288 vs 28184")."""
+
+    def __init__(self, f: io.BufferedWriter):
+        self.f, self.error = f, None
+        self.name = f.name  # the temporary file's path
+
+    def write(self, data: bytes | memoryview) -> int:
+        try:
+            return _disk_write(self.f, data)
+        except OSError as e:
+            self.error = self.error or e
+            raise
+
+    def flush(self) -> None:
+        self.f.flush()
+
+
 def atomic_save(data: dict[str, Any], path: Path) -> None:
     """Write `data` to `path` through a temporary file that is read back and verified before it
-    replaces `path`, so a failed or damaged write leaves the previous file as it was."""
+    replaces `path`, so a failed or damaged write leaves the previous file as it was. A full
+    disk raises DiskFullError (`No space left on device: PATH`), a traceback-free line."""
     tmp = path.with_name(path.name + ".tmp")
+    out: _SaveFile | None = None
     try:
-        torch.save(data, tmp)
+        with open(tmp, "wb") as f:
+            out = _SaveFile(f)
+            torch.save(data, out)
         verify_file(tmp)
-    except BaseException:
+    except BaseException as e:
         tmp.unlink(missing_ok=True)
+        cause = out.error if out is not None and out.error is not None else e
+        full = disk_error(cause, path)
+        if full is not None:
+            raise full from None
+        if isinstance(cause, OSError):  # a write of the data or the close that flushes it
+            raise OSError(cause.errno, cause.strerror, str(path)) from None
         raise
     os.replace(tmp, path)
 

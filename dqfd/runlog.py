@@ -14,10 +14,12 @@ Layout of RUN_DIR:
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -124,7 +126,8 @@ class RunDir(RunFiles):
     def write_config(self, meta: dict[str, Any]) -> None:
         self.lock()
         tmp = self.config_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+        with _named(self.config_path, tmp):
+            tmp.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         os.replace(tmp, self.config_path)
 
     def read_config(self) -> dict[str, Any]:
@@ -231,9 +234,23 @@ class RunDir(RunFiles):
         return self.curve_path
 
 
+@contextlib.contextmanager
+def _named(path: Path, tmp: Path | None = None) -> Iterator[None]:
+    """An OSError of a write to `path` (through `tmp`, removed then) names `path` (a full disk
+    says ENOSPC without a file name)."""
+    try:
+        yield
+    except OSError as e:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
+        if e.filename is None:
+            raise OSError(e.errno, e.strerror, str(path)) from None
+        raise
+
+
 def _append_csv(path: Path, columns: tuple[str, ...], row: dict[str, Any]) -> None:
     new = not path.exists()
-    with path.open("a", newline="") as f:
+    with _named(path), path.open("a", newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns, extrasaction="raise")
         if new:
             w.writeheader()
@@ -260,7 +277,7 @@ def _truncate_csv(path: Path, keep: Any) -> None:
     if len(kept) == len(rows):
         return
     tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as f:
+    with _named(path, tmp), tmp.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(kept)

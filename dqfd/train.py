@@ -16,12 +16,14 @@ actions (the environment factory is deterministic for a seed and an action seque
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
+import shutil
 import signal
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,6 +31,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from datasets.diskfull import DiskFullError, disk_error
 from datasets.env import EnvSettings, log_reward, make_env, resolve_game, settings_for
 from dqfd.agent import Agent, FrameStack, state_shape
 from dqfd.checkpoint import (
@@ -52,6 +55,7 @@ LOSS_PARTS = LOSS_TERMS
 BATCH_PARTS = ("total", *BATCH_TERMS)  # summed over a log window, as tensors
 # Config fields a resume may change: they extend the schedule or change only speed and logging.
 RESUME_CHANGES = ("steps", "replay_threads", "log_every", "checkpoint_every")
+SPACE_MARGIN = 1 << 18  # bytes a resume wants free beyond a new checkpoint and model
 
 
 def beta_at(updates: int, total: int, start: tuple[int, float]) -> float:
@@ -603,7 +607,21 @@ def train(
     progress: bool = True,
     hook: Callable[[Trainer], None] | None = None,
 ) -> TrainResult:
-    """Train a fresh run into `out` (which must not hold a run already)."""
+    """Train a fresh run into `out` (which must not hold a run already). A full disk raises
+    DiskFullError (`No space left on device: PATH`)."""
+    with disk_full_named(Path(out)):
+        return _train(cfg, out, demos, device, preset, progress, hook)
+
+
+def _train(
+    cfg: Config,
+    out: str | os.PathLike,
+    demos: str | os.PathLike | None,
+    device: str | torch.device,
+    preset: str,
+    progress: bool,
+    hook: Callable[[Trainer], None] | None,
+) -> TrainResult:
     run = RunDir(out, resume=False)
     if cfg.needs_demos and demos is None:
         raise ValueError(f"preset {preset!r} needs demos: give --demos FILE")
@@ -657,9 +675,60 @@ def resume(
         )
     run = RunDir(out, resume=True)  # holds the run's lock from here
     try:
-        return _resume(run, device, progress, hook, changes)
+        with disk_full_named(run.path):
+            return _resume(run, device, progress, hook, changes)
     finally:
         run.unlock()  # (the run released it already when it ran)
+
+
+@contextlib.contextmanager
+def disk_full_named(path: Path) -> Iterator[None]:
+    """A write that fails for lack of space (OSError ENOSPC, or torch's and HDF5's
+    RuntimeErrors that say so) raised as DiskFullError naming the file, else `path`."""
+    try:
+        yield
+    except (OSError, RuntimeError) as e:
+        full = disk_error(e, getattr(e, "filename", None) or path)
+        if full is None:
+            raise
+        raise full from None
+
+
+class _Snapshot:
+    """The bytes of a run's config.json and CSV files before a resume writes, put back if the
+    resume stops for lack of space: a failed resume leaves them as they were."""
+
+    def __init__(self, run: RunDir):
+        paths = (run.config_path, run.metrics_path, run.episodes_path, run.evals_path)
+        self.saved = {p: p.read_bytes() for p in paths if p.exists()}
+
+    def restore(self) -> None:
+        for path, data in self.saved.items():
+            now = path.read_bytes() if path.exists() else None
+            if now == data:
+                continue
+            if now is not None and now.startswith(data):  # rows appended: cut them (no space)
+                os.truncate(path, len(data))
+                continue
+            tmp = path.with_name(path.name + ".restore")
+            try:
+                tmp.write_bytes(data)
+                os.replace(tmp, path)
+            finally:
+                tmp.unlink(missing_ok=True)
+
+
+def check_space(run: RunDir) -> None:
+    """DiskFullError before a resume writes anything when the run's folder has less room than
+    a new checkpoint and model need beside the old ones (they are replaced atomically)."""
+    need = sum(p.stat().st_size for p in (run.checkpoint_path, run.model_path) if p.exists())
+    need += SPACE_MARGIN
+    free = shutil.disk_usage(run.path).free
+    if free < need:
+        raise DiskFullError(
+            run.path,
+            f"a checkpoint needs about {need / 2**20:.1f} MiB, {free / 2**20:.1f} MiB free",
+        )
 
 
 def _resume(
@@ -696,6 +765,26 @@ def _resume(
     trainer = Trainer(new, run, settings, episodes, torch.device(device), display)
     trainer.load_checkpoint(data)
     del data  # its tensors map the checkpoint file: unmap it before it is replaced
+    check_space(run)
+    snapshot = _Snapshot(run)
+    try:
+        return _resume_writing(run, trainer, meta, saved, cfg, new, hook)
+    except (OSError, RuntimeError) as e:
+        if disk_error(e, run.path) is not None:
+            snapshot.restore()
+        raise
+
+
+def _resume_writing(
+    run: RunDir,
+    trainer: Trainer,
+    meta: dict[str, Any],
+    saved: Config,
+    cfg: Config,
+    new: Config,
+    hook: Callable[[Trainer], None] | None,
+) -> TrainResult:
+    """The part of a resume that writes to the run's folder."""
     if new.steps != cfg.steps:  # beta goes on from where it is to 1 at the new end
         u = trainer.updates
         trainer.beta_start = (u, beta_at(u, cfg.total_updates, trainer.beta_start))
@@ -709,12 +798,12 @@ def _resume(
     trainer.hook = hook
     run.open_logs(purge_update=trainer.updates, purge_step=trainer.steps,
                   purge_eval=-1 if trainer.last_eval is None else trainer.last_eval)
-    display.print(
+    trainer.progress.print(
         f"resuming {run.path} at update {trainer.updates}, step {trainer.steps} "
         f"({meta.get('preset', 'custom')})"
         + (f", now to {new.steps} steps" if new.steps != cfg.steps else "")
     )
-    return _run(trainer, f"{meta.get('preset', 'custom')} on {settings.display_name}")
+    return _run(trainer, f"{meta.get('preset', 'custom')} on {trainer.settings.display_name}")
 
 
 def _describe(cfg: Config, settings: EnvSettings, preset: str, demos: Any, why: str) -> str:

@@ -152,8 +152,9 @@ def test_a_checkpoint_that_does_not_read_back_replaces_nothing(tmp_path: Path, m
     real_save = torch.save
 
     def save_then_damage(data, f) -> None:  # a write that goes wrong on the way to the disk
-        real_save(data, f)
-        flip_4k_in_the_middle(Path(f))
+        real_save(data, f)  # f: the temporary file, written through atomic_save's wrapper
+        f.flush()
+        flip_4k_in_the_middle(Path(f.name))
 
     monkeypatch.setattr(torch, "save", save_then_damage)
     with pytest.raises(CheckpointError, match="does not match its checksum"):
