@@ -766,6 +766,69 @@ def eval_command(
         click.echo(f"video: {video}")
 
 
+# --- watch ---------------------------------------------------------------------------------
+@main.command()
+@click.argument("run_dir", type=click.Path(path_type=str))
+@click.option("--episodes", type=click.IntRange(min=1), help="Stop after N (default: at Esc).")
+@click.option(
+    "--seed", type=int, default=0, show_default=True, help="The games of dqfd eval --seed."
+)
+@click.option(
+    "--eps",
+    type=FiniteRange(0.0, 1.0, "an epsilon from 0 to 1"),
+    help="Exploration epsilon. Default: the run's eval_eps, as dqfd eval plays.",
+)
+@click.option(
+    "--speed",
+    type=FiniteRange(0.01, 100.0, "a speed from 0.01 to 100"),
+    default=1.0,
+    show_default=True,
+    help="Game speed multiplier (1: real time, Atari 15 steps/s; - / = change it while playing).",
+)
+@click.option(
+    "--zoom",
+    type=click.IntRange(min=1),
+    help="Window scale. Default: the largest that fits the screen (the window can be resized).",
+)
+@click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda.")
+@interrupt_exits(lambda kw: "nothing was written")
+@one_line_errors
+def watch(
+    run_dir: str,
+    episodes: int | None,
+    seed: int,
+    eps: float | None,
+    speed: float,
+    zoom: int | None,
+    device: str,
+) -> None:
+    """Watch a trained run (RUN_DIR, model.pt or checkpoint.pt) play live in a window.
+
+    Episode k is the game dqfd eval --seed plays as its episode k. The HUD shows the score,
+    the step, the action and the network's Q-values. P pauses, Enter skips to the next
+    episode, Esc or closing the window stops. Nothing is written.
+    """
+    from recorder.display import NoDisplayError, open_video
+
+    alternative = f"or play it without a window: dqfd eval {run_dir} --video FILE"
+    try:
+        open_video(alternative)  # first: with no screen, say so before anything is loaded
+    except NoDisplayError as e:
+        raise click.ClickException(str(e)) from None
+
+    import torch
+
+    from dqfd.device import resolve_device
+    from dqfd.evaluate import load_games
+    from recorder.watch import Watcher, watch_summary
+
+    torch.set_num_threads(1)  # one state a step: more threads only compete with the game
+    games, settings = load_games(run_dir, eps, seed, resolve_device(device))
+    result = Watcher(settings, games, episodes=episodes, speed=speed, zoom=zoom,
+                     echo=click.echo).run()  # fmt: skip
+    click.echo(f"{run_dir}: {watch_summary(result)} (eps {games.eps:g})")
+
+
 # --- import / export -------------------------------------------------------------------------
 def _report_episode(index: int, episode: Any) -> None:
     click.echo(

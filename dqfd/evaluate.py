@@ -98,7 +98,8 @@ class NetworkPolicy:
     """Epsilon-greedy policy `(obs, info) -> action` over a network, with its own frame stack.
 
     A new episode is recognised when `info["frame"]` does not grow (or call `reset()`), so
-    it can be passed to `datasets.episode.rollout` as is.
+    it can be passed to `datasets.episode.rollout` as is. `last_q` holds the Q-values of the
+    state it last acted on (computed on exploring steps too).
     """
 
     def __init__(
@@ -115,6 +116,7 @@ class NetworkPolicy:
         self.stack = FrameStack(frame_stack)
         self.rng = np.random.default_rng([seed, 4])
         self._last_frame: int | None = None
+        self.last_q: np.ndarray | None = None
 
     def reset(self) -> None:
         self._last_frame = None
@@ -127,10 +129,12 @@ class NetworkPolicy:
         else:
             state = self.stack.push(obs)
         self._last_frame = frame
+        x = torch.from_numpy(np.ascontiguousarray(state)[None]).to(self.device)
+        q = self.net(x)[0]  # the network converts uint8 frames itself
+        self.last_q = q.float().cpu().numpy()
         if self.rng.random() < self.eps:
             return int(self.rng.integers(self.n_actions))
-        x = torch.from_numpy(np.ascontiguousarray(state)[None]).to(self.device)
-        return int(self.net(x)[0].argmax())  # the network converts uint8 frames itself
+        return int(q.argmax())
 
 
 # Settings that change what the network sees or what its actions mean; the others (no-op
@@ -182,6 +186,48 @@ def eval_seed(seed: int, k: int) -> int:
     return int(np.random.SeedSequence([seed, 3, k]).generate_state(1)[0])
 
 
+@dataclass
+class EvalGames:
+    """The games `play` plays, one at a time, for a caller that runs its own loop (`dqfd
+    watch`): game k's reset `seed(k)` and its epsilon-greedy `policy(k)`; `q_values()` are
+    those of the state the current policy last acted on."""
+
+    net: torch.nn.Module
+    n_actions: int
+    frame_stack: int
+    eps: float = 0.001
+    base_seed: int = 0
+    device: str | torch.device = "cpu"
+    current: NetworkPolicy | None = None
+
+    def seed(self, k: int) -> int:
+        return eval_seed(self.base_seed, k)
+
+    def policy(self, k: int) -> NetworkPolicy:
+        """Game k's policy (exploration draws seeded by seed + k); it becomes the current one."""
+        self.current = NetworkPolicy(
+            self.net, self.n_actions, self.frame_stack, self.eps, self.base_seed + k, self.device
+        )
+        return self.current
+
+    def q_values(self) -> np.ndarray | None:
+        return None if self.current is None else self.current.last_q
+
+
+def load_games(
+    checkpoint: str | os.PathLike,
+    eps: float | None = None,
+    seed: int = 0,
+    device: str | torch.device = "cpu",
+) -> tuple[EvalGames, EnvSettings]:
+    """`evaluate`'s games of a trained run (epsilon `eps`, default the run's `eval_eps`) and
+    the settings it was trained with."""
+    net, cfg, settings = load_network(checkpoint, device)
+    n_actions = int(make_env(settings).action_space.n)
+    eps = cfg.eval_eps if eps is None else eps
+    return EvalGames(net, n_actions, cfg.frame_stack, eps, seed, device), settings
+
+
 def play(
     net: torch.nn.Module,
     frame_stack: int,
@@ -198,12 +244,13 @@ def play(
     starts from `eval_seed(seed, k)` with exploration draws seeded by `seed + k`, so the same
     network plays the same games whoever calls; `video` records the first game."""
     scores, lengths = [], []
+    games = None
     for k in range(episodes):
         keep_rgb = video is not None and k == 0
         env = make_env(settings, keep_rgb=keep_rgb)
-        n_actions = int(env.action_space.n)
-        policy = NetworkPolicy(net, n_actions, frame_stack, eps, seed + k, device)
-        ep = rollout(settings, policy, eval_seed(seed, k), "policy:eval", keep_rgb, max_steps, env)
+        games = games or EvalGames(net, int(env.action_space.n), frame_stack, eps, seed, device)
+        policy = games.policy(k)
+        ep = rollout(settings, policy, games.seed(k), "policy:eval", keep_rgb, max_steps, env)
         env.close()
         scores.append(ep.score)
         lengths.append(ep.length)

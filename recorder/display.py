@@ -95,8 +95,12 @@ def catch_x_errors() -> bool:
     return True
 
 
-def open_video() -> str:
-    """Start pygame's video and return its driver; NoDisplayError when it has no window.
+WINDOWLESS = "or record a policy without a window: --policy ... --headless"
+
+
+def open_video(alternative: str = WINDOWLESS) -> str:
+    """Start pygame's video and return its driver; NoDisplayError when it has no window
+    (its message ends with `alternative`, what to do instead).
 
     Without a display SDL quietly falls back to its `offscreen` driver (and libwayland prints
     a line about XDG_RUNTIME_DIR while SDL looks for one): that output is held back and the
@@ -130,8 +134,7 @@ def open_video() -> str:
         raise NoDisplayError(
             f"no display for the game window ({why}; SDL would fall back to its {driver} "
             "driver and show nothing): play where there is a screen (ssh -X or -Y -C from a "
-            "remote machine works, slower), or record a policy without a window: --policy ... "
-            "--headless"
+            f"remote machine works, slower), {alternative}"
         )
     raise NoDisplayError(f"cannot open the game window ({failed})")
 
@@ -158,10 +161,13 @@ def remote_display(display: str | None) -> bool:
 
 @dataclass
 class Hud:
-    """What the HUD bar shows. `episode` is the episode's index in the file."""
+    """What the HUD bar shows. `episode` is the episode's index in the file (or its number,
+    of `episodes`, when watching). `detail` is a second line (the watched agent's Q-values),
+    shown where no message is."""
 
     game: str
     episode: int = 0
+    episodes: int | None = None
     score: float = 0.0
     step: int = 0
     speed: float = 1.0
@@ -170,10 +176,12 @@ class Hud:
     action: str = ""
     recording: bool = True
     message: str = ""
+    detail: str = ""
 
     def text(self) -> str:
         """The status line (the message goes on the line below)."""
-        parts = [self.game, f"ep {self.episode}", f"score {self.score:g}"]
+        of = f"/{self.episodes}" if self.episodes is not None else ""
+        parts = [self.game, f"ep {self.episode}{of}", f"score {self.score:g}"]
         if self.lives is not None:
             parts.append(f"lives {self.lives}")
         parts.append(f"step {self.step}")
@@ -330,8 +338,9 @@ class Display:
         for line in status:
             self.screen.blit(line, (28, y + (HUD_ROW - line.get_height()) // 2))
             y += line.get_height()
-        if hud.message:
-            lines = self._text(hud.message, max(1, width - 16), AMBER)
+        second, color = (hud.message, AMBER) if hud.message else (hud.detail, TEXT)
+        if second:
+            lines = self._text(second, max(1, width - 16), color)
             y = max(y, HUD_ROW)
             rows = sum(line.get_height() for line in lines)
             if y + rows > HUD_HEIGHT:  # wrapped past the bar: a dark strip over the game
@@ -348,7 +357,7 @@ class Display:
         if self.lost:
             return
         rect = self._frame(rgb)
-        key = (hud.text(), hud.message, hud.recording)
+        key = (hud.text(), hud.message, hud.detail, hud.recording)
         if self._whole:
             self._hud_key = None
         rects = [rect]

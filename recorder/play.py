@@ -145,7 +145,8 @@ EventHook = Callable[["KeyboardRecorder"], None]
 
 
 class KeyboardRecorder:
-    """Records episodes of `settings` into `out`, played from the keyboard or by a policy.
+    """Records episodes of `settings` into `out`, played from the keyboard or by a policy;
+    `out` None writes nothing (watching an agent: recorder.watch).
 
     `policy`, when given, is a factory called with the recorder's environment (see
     recorder.headless.resolve_policy); the keys then only control pause, save and quit.
@@ -157,10 +158,13 @@ class KeyboardRecorder:
     (tests, benchmarks).
     """
 
+    TITLE = "dqfd record"  # the window's title, before the game's name
+    PAUSE_LINES = ("P: resume", "Backspace: discard", "Enter: save", "Esc: quit")
+
     def __init__(
         self,
         settings: EnvSettings,
-        out: str | os.PathLike,
+        out: str | os.PathLike | None,
         *,
         episodes: int | None = None,
         speed: float | None = None,
@@ -182,7 +186,7 @@ class KeyboardRecorder:
             raise ValueError(f"episodes must be at least 1, got {episodes}")
         self.settings = settings
         self.key_map = key_map_for(settings) if policy is None else None
-        self.out = Path(out)
+        self.out = Path(out) if out is not None else None
         self.max_episodes = episodes
         self.speed = float(speed)
         self.zoom = zoom
@@ -230,11 +234,14 @@ class KeyboardRecorder:
         """Play until the episode count is reached or the player quits; returns the result."""
         s = self.settings
         open_video()  # NoDisplayError before any file is touched
-        self.saver = BackgroundWriter(self.out, s, on_written=self._written)
-        self.first_index = self.saver.writer.next_index
-        if self.saver.appending:
-            self.result.appended_to = self.first_index
-            self.echo(f"appending to {self.out} ({self.first_index} episodes)")
+        self.saver: BackgroundWriter | None = None
+        self.first_index = 0
+        if self.out is not None:
+            self.saver = BackgroundWriter(self.out, s, on_written=self._written)
+            self.first_index = self.saver.writer.next_index
+            if self.saver.appending:
+                self.result.appended_to = self.first_index
+                self.echo(f"appending to {self.out} ({self.first_index} episodes)")
         self.display = None
         try:
             self._open()
@@ -248,14 +255,16 @@ class KeyboardRecorder:
             if self.display is not None:
                 self.env.on_frame = None
                 self.display.close()
-            try:
-                self.saver.close(
-                    on_wait=lambda n: self.echo(f"writing {n} episode(s) to {self.out} ...")
-                )
-            finally:  # nothing saved (quit at once, or the first write failed): no new file
-                if not self.saver.appending and self.saver.written == 0:
-                    self.out.unlink(missing_ok=True)
+            if self.saver is not None:
+                self._close_saver(self.saver)
         return self.result
+
+    def _close_saver(self, saver: BackgroundWriter) -> None:
+        try:
+            saver.close(on_wait=lambda n: self.echo(f"writing {n} episode(s) to {self.out} ..."))
+        finally:  # nothing saved (quit at once, or the first write failed): no new file
+            if not saver.appending and saver.written == 0:
+                self.out.unlink(missing_ok=True)
 
     def _open(self) -> None:
         """Make the environment and the window (pygame.error when there is no display)."""
@@ -269,11 +278,11 @@ class KeyboardRecorder:
         )
         _, info = self.env.reset(seed=self.seed)  # the first frame, to size the window
         first = info["rgb"] if "rgb" in info else self.env.render()
-        self.display = Display(f"dqfd record: {s.display_name}", first.shape[:2], self.zoom)
+        self.display = Display(f"{self.TITLE}: {s.display_name}", first.shape[:2], self.zoom)
         if self.display.warning:
             self.echo(self.display.warning)
         self.steps_per_frame = s.frame_skip if s.kind == "atari" else 1
-        self.hud = Hud(s.display_name, speed=self.speed, recording=True)
+        self.hud = Hud(s.display_name, speed=self.speed, recording=self.out is not None)
         self._t_ready, self._cpu_ready = time.perf_counter(), time.thread_time()
         self._next_t = self._t_ready
         self.env.on_frame = self._on_frame
@@ -328,7 +337,7 @@ class KeyboardRecorder:
         self.hud.action = self._action
         self.hud.speed = self.speed
         self.hud.rate = self.rate()
-        self.hud.recording = self.phase == "play"
+        self.hud.recording = self.out is not None and self.phase == "play"
         text, until = self._message
         text = text if time.monotonic() < until else ""
         slow = self.pace.slow if self.realtime and self.phase == "play" else None
@@ -346,10 +355,8 @@ class KeyboardRecorder:
         if self.display is not None and self.display.lost:
             if not self._lost_said:
                 self._lost_said = True
-                self.echo(
-                    f"the game window is gone ({self.display.lost}): saving the episode "
-                    "being played and quitting"
-                )
+                what = "saving the episode being played and quitting" if self.out else "stopping"
+                self.echo(f"the game window is gone ({self.display.lost}): {what}")
             commands.append("quit")
         for event in pygame.event.get():
             if event.type == pygame.QUIT:
@@ -410,7 +417,7 @@ class KeyboardRecorder:
         given while paused. `why` is "player" (P) or "focus" (the window lost focus)."""
         self.phase = "paused"
         title = "PAUSED: the window lost focus" if why == "focus" else "PAUSED"
-        lines = ["P: resume", "Backspace: discard", "Enter: save", "Esc: quit"]
+        lines = list(self.PAUSE_LINES)
         t0 = time.monotonic()
         try:
             while True:
@@ -475,6 +482,7 @@ class KeyboardRecorder:
 
     # --- episodes --------------------------------------------------------------------------
     def _next_seed(self) -> int:
+        """The reset seed of the episode starting (number `self.attempt`)."""
         seed = self.seed
         self.seed += 1
         return seed
@@ -484,11 +492,11 @@ class KeyboardRecorder:
         self.step = 0
         self._speed_log, self._pauses, self._action = [], [], ""
         seed = self._next_seed()
-        index = self.first_index + self.episode
+        name = self._episode_name()
         self._lives = None  # the new episode's are known after its reset, not the last one's
         self._update_hud(None)
         # A seeded reset reloads the ROM (about 0.1 s of CPU): say so rather than freeze.
-        self.display.overlay(f"Episode {index}", ["starting ..."], self.hud)
+        self.display.overlay(name.capitalize(), ["starting ..."], self.hud)
         self.stats.starts.append(len(self.stats.work))  # that frame's work includes the reset
         self._next_t = None  # the reset's stall (before its no-op frames) is not raced after
         obs, info = self.env.reset(seed=seed)
@@ -501,7 +509,7 @@ class KeyboardRecorder:
                 self.done = True
                 return
             self._speed_log = []  # a speed chosen while waiting is the episode's own speed
-        self.echo(f"episode {index}: playing (seed {seed})")
+        self.echo(f"{name}: playing (seed {seed})")
         builder = EpisodeBuilder(obs, seed, self.source, rgb=info["rgb"] if self.keep_rgb else None)
         self.pace.start(time.perf_counter())
         self._episode_undrawn = 0
@@ -528,7 +536,7 @@ class KeyboardRecorder:
                 stick = joystick(self._held | self._tapped)
                 action = self.key_map.action(stick, action)
             self._tapped.clear()
-            self._action = action_label(self.settings, action)
+            self._acted(action)
             obs, reward, terminated, truncated, info = self.env.step(action)
             self.pace.step(time.perf_counter(), self.rate())
             builder.add(
@@ -541,6 +549,14 @@ class KeyboardRecorder:
                 reason = end_reason_of(terminated, truncated)
                 self._save(builder.finish(reason, **self._finish_args(start_speed)))
                 return
+
+    def _episode_name(self) -> str:
+        """The episode being played, as the log and the starting screen name it."""
+        return f"episode {self.first_index + self.episode}"
+
+    def _acted(self, action: int) -> None:
+        """The action chosen for the step about to be played: on the HUD during its frames."""
+        self._action = self.hud.action = action_label(self.settings, action)
 
     def _controls(self, builder: EpisodeBuilder) -> str | None:
         """Act on the controls pressed since the last step (pause, speed); returns the one
@@ -584,7 +600,10 @@ class KeyboardRecorder:
     def _save(self, episode: Episode) -> None:
         if self._slow_note:
             self._notes[id(episode)], self._slow_note = self._slow_note, ""
-        self.saver.submit(episode)
+        if self.saver is None:  # nothing written: the episode is done with now
+            self._written(self.first_index + self.episode, episode)
+        else:
+            self.saver.submit(episode)
         self.result.saved.append((episode.length, episode.end_reason))
         self.result.scores.append(episode.score)
         self.episode += 1
