@@ -6,8 +6,9 @@ turn every expected failure into one line on stderr and a non-zero exit code.
 
 from __future__ import annotations
 
+import contextlib
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import click
@@ -119,6 +120,29 @@ def main() -> None:
 
 
 # --- inspect -------------------------------------------------------------------------------
+@contextlib.contextmanager
+def _json_on_failure(path: str, as_json: bool) -> Iterator[None]:
+    """With --json, a file that cannot be read still gives one JSON object on stdout (ok false,
+    the error, and a validation report with that one problem); the error line goes to stderr
+    and the exit status is non-zero as without --json."""
+    import json
+
+    from datasets.reader import DemoFileError
+
+    try:
+        yield
+    except (DemoFileError, click.ClickException, *EXPECTED_ERRORS) as e:
+        if as_json:
+            text = e.format_message() if isinstance(e, click.ClickException) else str(e)
+            line = text.splitlines()[0] if text else type(e).__name__
+            problem = {"file": path, "episode": None, "field": "file", "message": line,
+                       "severity": "error"}  # fmt: skip
+            doc = {"file": path, "ok": False, "error": line,
+                   "validation": {"file": path, "ok": False, "problems": [problem]}}  # fmt: skip
+            click.echo(json.dumps(doc, indent=2))
+        raise
+
+
 def _same_file(a: str, b: str) -> bool:
     import os
 
@@ -297,7 +321,7 @@ def inspect(
         check_video_path(video)  # a folder that cannot be written fails now, not after the work
 
     err = _console(stderr=True, highlight=False)
-    with DemoFile(path, strict=False) as demos:
+    with _json_on_failure(path, as_json), DemoFile(path, strict=False) as demos:
         drift = version_warnings(path, demos.attrs, demos.settings)
         if demos.writer_pid is not None:
             who = f"pid {demos.writer_pid}" if demos.writer_pid > 0 else "another process"

@@ -62,6 +62,23 @@ def _shown(value: Any) -> str:
     return repr(_attr_str(value)) if isinstance(value, (str, bytes)) else str(value)
 
 
+def read_attrs(obj: h5py.Group | h5py.Dataset) -> tuple[dict[str, Any], dict[str, str]]:
+    """An object's attributes in one pass, and `{name: why}` for those that cannot be read (a
+    damaged global heap holds the text of some): the readable ones are all returned."""
+    try:  # each attribute read once (h5py reads one per lookup otherwise)
+        return dict(obj.attrs.items()), {}
+    except (OSError, RuntimeError, ValueError, TypeError):
+        pass
+    good: dict[str, Any] = {}
+    bad: dict[str, str] = {}
+    for key in obj.attrs.keys():
+        try:
+            good[key] = obj.attrs[key]
+        except (OSError, RuntimeError, ValueError, TypeError) as e:
+            bad[key] = str(e).splitlines()[0] if str(e) else type(e).__name__
+    return good, bad
+
+
 def open_h5(path: str | os.PathLike) -> h5py.File:
     """Open an HDF5 file read-only, turning every way it can fail into DemoFileError."""
     p = Path(path)
@@ -180,12 +197,11 @@ class DemoFile:
             raise DemoFileError(f"{self.path}: {name} cannot be opened: {e}") from e
         if not isinstance(g, h5py.Group):
             raise DemoFileError(f"{self.path}: {name} is not a group")
-        try:  # every attribute read once, in one pass (h5py reads one per lookup otherwise)
-            a: Any = dict(g.attrs.items())
-        except (OSError, RuntimeError, ValueError, TypeError):
-            a = g.attrs  # one cannot be read: validation names it
-        else:
-            self._attrs[name] = a
+        a, unreadable = read_attrs(g)  # every attribute read once, in one pass
+        if unreadable:  # validation names each
+            key, why = next(iter(unreadable.items()))
+            raise DemoFileError(f"{self.path}: {name}: attribute {key} cannot be read: {why}")
+        self._attrs[name] = a
         missing = [
             k for k in ("settings", "seed", "source", "end_reason", "length", "score") if k not in a
         ]

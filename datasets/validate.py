@@ -41,7 +41,7 @@ from datasets.format import (
     STEP_FIELDS,
     VECTOR_OBS_DTYPE,
 )
-from datasets.reader import DemoFile, DemoFileError
+from datasets.reader import DemoFile, DemoFileError, read_attrs
 from datasets.text import escape_controls
 
 # Attributes every episode group must carry, and those the writer adds that a reader can do
@@ -304,17 +304,17 @@ class _Checker:
     def attributes(self, name: str, g: h5py.Group) -> EnvSettings:
         """Check the episode's attributes; returns the settings its frames should follow."""
         a: Any = self.demos.episode_attrs(name)  # read on open, in one pass
+        unreadable: dict[str, str] = {}
         if a is None:
-            try:
-                a = dict(g.attrs.items())  # each read once (h5py reads one at a time)
-            except (OSError, RuntimeError, ValueError, TypeError):
-                a = g.attrs  # one cannot be read: the checks below name it
+            a, unreadable = read_attrs(g)  # the readable ones; each other one named
+            for key, why in unreadable.items():
+                self.add(name, key, f"cannot be read (damaged file: {why})")
         self.ep_attrs = a  # for the checks of the datasets against the attributes
         for key in REQUIRED_ATTRS:
-            if key not in a:
+            if key not in a and key not in unreadable:
                 self.add(name, key, "attribute missing")
         for key in OPTIONAL_ATTRS:
-            if key not in a:
+            if key not in a and key not in unreadable:
                 self.add(name, key, "attribute missing", "warning")
         for key in STRING_ATTRS:
             if key in a and not isinstance(a[key], (str, bytes)):

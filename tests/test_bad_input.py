@@ -142,9 +142,13 @@ def test_bad_input_gets_one_line(case: str, flags: list[str], honest: Path, tmp_
         if flags:
             doc = json.loads(result.stdout)
             assert doc["validation"]["ok"] is False and doc["replay"] is None
-    else:  # a file that cannot be read: exactly one line, nothing else
+    else:  # a file that cannot be read: exactly one line (with --json, one JSON object too)
         assert result.stderr.splitlines() == errors and len(errors) == 1
-        assert result.stdout == ""
+        if flags:
+            doc = json.loads(result.stdout)
+            assert doc["ok"] is False and doc["error"] == errors[0].removeprefix("Error: ")
+        else:
+            assert result.stdout == ""
     assert sha256(path) == before
     assert case != "missing path" or not path.exists()
 

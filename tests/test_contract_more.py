@@ -342,3 +342,102 @@ def test_eval_of_a_broken_model_gets_one_line(case: str, cartpole_run: Path, tmp
     assert result.exit_code == 1
     lines = error_lines(result)
     assert len(lines) == 1 and lines[0].startswith(f"Error: {broken}{words}"), result.output
+
+
+# --- 4. files that cannot be opened or read: --json, the global heap, the superblock ------------
+def unopenable(tmp_path: Path, honest: Path) -> dict[str, Path]:
+    """Paths inspect cannot open, each a different way."""
+    (tmp_path / "empty.h5").write_bytes(b"")
+    (tmp_path / "text.h5").write_text("not a demo file\n")
+    (tmp_path / "folder.h5").mkdir()
+    cut = honest.read_bytes()
+    (tmp_path / "cut.h5").write_bytes(cut[: len(cut) // 3])
+    with h5py.File(tmp_path / "other.h5", "w") as f:
+        f["x"] = np.zeros(3)
+    names = ("missing.h5", "empty.h5", "text.h5", "folder.h5", "cut.h5", "other.h5")
+    return {name: tmp_path / name for name in names}
+
+
+def test_inspect_json_of_a_file_it_cannot_open_prints_one_json_object(honest, tmp_path) -> None:
+    """Was: nothing on stdout (a `| jq` pipeline saw an empty document). Now one JSON object
+    with ok false and the error (the same line as on stderr), and exit 1."""
+    for name, path in unopenable(tmp_path, honest).items():
+        result = CliRunner().invoke(main, ["inspect", "--json", str(path)])
+        assert result.exit_code == 1 and "Traceback" not in result.output, name
+        doc = json.loads(result.stdout)
+        errors = result.stderr.splitlines()
+        assert len(errors) == 1 and errors[0].startswith(f"Error: {path}: "), (name, errors)
+        assert doc["ok"] is False and doc["file"] == str(path)
+        assert doc["error"] == errors[0].removeprefix("Error: ")
+        assert doc["validation"]["ok"] is False
+        assert [p["message"] for p in doc["validation"]["problems"]] == [doc["error"]]
+
+
+def global_heaps(path: Path) -> list[int]:
+    """The offsets of the global heap collections (GCOL) of a file: the root's comes first,
+    then one per episode (they hold the episode's text attributes)."""
+    data = path.read_bytes()
+    found, at = [], data.find(b"GCOL")
+    while at >= 0:
+        found.append(at)
+        at = data.find(b"GCOL", at + 1)
+    return found
+
+
+@pytest.mark.parametrize("offset", [0, 4, 8, 16, 24])  # signature, version, size, object header
+def test_a_damaged_global_heap_names_the_episode_and_the_report_goes_on(
+    offset: int, honest: Path, tmp_path: Path
+) -> None:
+    """Was `Error: Can't synchronously read data (bad global heap collection signature)`: no
+    file, no episode, and no report at all. Now each unreadable attribute of that episode is
+    named, and the other episodes are listed and checked."""
+    heaps = global_heaps(honest)
+    assert len(heaps) == 4  # the root's, then episodes 0, 1, 2
+    path = tmp_path / "heap.h5"
+    data = bytearray(honest.read_bytes())
+    data[heaps[2] + offset] ^= 0xFF  # episode_1's
+    path.write_bytes(bytes(data))
+    for quick in (["--quick"], []):
+        result = run("inspect", str(path), *quick)
+        assert result.exit_code == 1
+        lines = error_lines(result)
+        assert lines and all(line.startswith(f"Error: {path}: episode_1: ") for line in lines)
+        assert any("cannot be read (damaged file: " in line for line in lines), lines
+        assert "attribute missing" not in result.output
+        shown = [row.split()[0] for row in result.stdout.splitlines() if "policy:test" in row]
+        assert shown == ["0", "2"], result.stdout  # the others are still reported
+    result = run("train", "--demos", str(path), "--out", str(tmp_path / "run"), "--quiet")
+    assert result.exit_code == 1 and error_lines(result)[0].startswith(f"Error: {path}: ")
+
+
+SUPERBLOCK = [0, 3, 7, 8, 9, 10, 12, 13, 14, 16, 18, 24, 25, 40, 44, 48, 56, 64, 68, 72, 80, 84]
+
+
+def test_superblock_damage_at_any_offset_is_named_in_one_line(honest, tmp_path) -> None:
+    """A byte flipped in the superblock (version 0: signature, versions, sizes, B-tree K,
+    addresses, the root's symbol table entry). Where HDF5 cannot read the file, inspect, --json
+    and train each say so in one line naming the file (a base address that moves every episode
+    names each episode, on a line of its own), exit 1, and change nothing. Where it reads it
+    (bytes it does not use, as the leaf K at 16: a version 0 superblock has no checksum), every
+    episode must still read back whole: full inspect, digests and all, passes."""
+    path = tmp_path / "sb.h5"
+    refused = 0
+    for offset in SUPERBLOCK:
+        data = bytearray(honest.read_bytes())
+        data[offset] ^= 0xFF
+        path.write_bytes(bytes(data))
+        before = sha256(path)
+        if run("inspect", str(path)).exit_code == 0:  # unused byte: content proven intact
+            continue
+        refused += 1
+        for args in (["inspect", "--quick", str(path)], ["inspect", "--json", str(path)],
+                     ["train", "--demos", str(path), "--out", str(tmp_path / "r"), "--quiet"]):  # fmt: skip
+            result = run(*args)
+            assert result.exit_code == 1, (offset, args, result.output)
+            lines = error_lines(result)
+            assert lines and all(line.startswith(f"Error: {path}: ") for line in lines), (
+                offset, lines,
+            )  # fmt: skip
+            assert len(lines) == 1 or all(": episode_" in line for line in lines), lines
+        assert sha256(path) == before and not (tmp_path / "r").exists()
+    assert refused >= len(SUPERBLOCK) // 2
