@@ -46,6 +46,19 @@ def tiny_cartpole_run(root: Path, steps: int) -> Path:
     return root / "run"
 
 
+def tiny_atari_run(root: Path) -> Path:
+    """A Breakout run in root/run after 2 pre-training updates: an untrained but real 18-action
+    network on 4 stacked 84x84 frames."""
+    from dqfd.config import preset
+    from dqfd.train import train
+
+    demos = write_demos(root / "b.h5", "breakout", 1, max_steps=40)
+    cfg = preset("dqfd", pretrain_updates=2, steps=0, batch_size=4, log_every=1,
+                 checkpoint_every=0, replay_capacity=100)  # fmt: skip
+    train(cfg, root / "run", demos, progress=False)
+    return root / "run"
+
+
 def write_demos(
     path: Path,
     game: str = "breakout",

@@ -326,3 +326,47 @@ def test_a_window_destroyed_from_outside_saves_the_episode_and_exits(x, tmp_path
     assert validate(out, frames=True).ok
     with DemoFile(out) as demos:
         assert demos.episodes[0].end_reason == "player_quit" and demos.episodes[0].length >= 10
+
+
+def test_dqfd_watch_plays_a_trained_run_in_real_time_pauses_and_stops_on_esc(x, tmp_path):
+    """`dqfd watch` on a (barely trained) Breakout run: its window opens, the agent plays at
+    15 steps/s, P stops the game for 1 s and P resumes it, Esc stops with one line, exit 0;
+    the HUD shows the Q-values and no recording dot, and the run folder is left as it was."""
+    from conftest import tiny_atari_run
+
+    run = tiny_atari_run(tmp_path)
+    before = {p.name: p.stat().st_mtime_ns for p in run.iterdir()}
+    rec = Recorder(x, str(run), "--seed", "4", command="watch")
+    try:
+        window = x.find_window("dqfd watch: Breakout")
+        rec.wait_for("episode 1: playing (seed ")
+        t0 = time.monotonic()
+        time.sleep(1.0)
+        x.xdotool("key", "p")
+        t_paused = time.monotonic()
+        time.sleep(1.0)
+        x.xdotool("key", "p")
+        t_resumed = time.monotonic()
+        time.sleep(0.7)
+        shot = window_shot(x, window)
+        x.xdotool("key", "Escape")
+        t1 = time.monotonic()
+        assert rec.finish() == 0
+    finally:
+        rec.kill()
+    played = (t_paused - t0) + (t1 - t_resumed)
+    (last,) = rec.lines[1:]  # the line the episode started with, then one
+    found = re.fullmatch(
+        rf"{re.escape(str(run))}: watched 0 episodes; stopped in episode 1 at step (\d+) "
+        r"\(score \d+\) \(eps 0\.001\)",
+        last,
+    )
+    assert found, last
+    steps = int(found[1])
+    assert abs(steps - played * STEPS_PER_SECOND) <= 4, (steps, played)
+    assert {p.name: p.stat().st_mtime_ns for p in run.iterdir()} == before
+    save_shot(shot, tmp_path / "watch.png")
+    assert shot.shape == (210 * 3 + HUD_HEIGHT, 160 * 3, 3)
+    assert shot[HUD_HEIGHT // 4, 14].tolist() != [230, 30, 30]  # watching records nothing
+    q_line = shot[HUD_HEIGHT // 2 : HUD_HEIGHT].max(axis=2) > 200
+    assert q_line.sum() > 300 and q_line[:, 300:].sum() > 0  # "Q: greedy ..., spread ..."

@@ -13,7 +13,7 @@ import pygame
 import pytest
 import torch
 from click.testing import CliRunner
-from conftest import REPO, tiny_cartpole_run, write_demos
+from conftest import REPO, tiny_atari_run, tiny_cartpole_run
 from test_recorder import tap
 
 from cli import main
@@ -30,16 +30,7 @@ def cartpole_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def atari_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A Breakout network after 2 pre-training updates: untrained, but a real 18-action one."""
-    from dqfd.config import preset
-    from dqfd.train import train
-
-    root = tmp_path_factory.mktemp("watch-atari")
-    demos = write_demos(root / "b.h5", "breakout", 1, max_steps=40)
-    cfg = preset("dqfd", pretrain_updates=2, steps=0, batch_size=4, log_every=1,
-                 checkpoint_every=0, replay_capacity=100)  # fmt: skip
-    train(cfg, root / "run", demos, progress=False)
-    return root / "run"
+    return tiny_atari_run(tmp_path_factory.mktemp("watch-atari"))
 
 
 class Looker:

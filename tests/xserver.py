@@ -160,12 +160,13 @@ class XServer:
 
 
 class Recorder:
-    """`dqfd record ARGS` on an X server, its stdout collected line by line."""
+    """`dqfd record ARGS` (or `dqfd COMMAND ARGS`) on an X server, its stdout collected line by
+    line."""
 
-    def __init__(self, x: XServer, *args: str):
+    def __init__(self, x: XServer, *args: str, command: str = "record"):
         env = {**x.env, "SDL_AUDIODRIVER": "dummy", "PYTHONPATH": str(REPO)}
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "cli", "record", *args],
+            [sys.executable, "-m", "cli", command, *args],
             cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         real_time(self.proc)
