@@ -531,10 +531,12 @@ class PrioritizedReplay:
             )
         return self._gather(slots, weights.astype(np.float32))
 
-    def _gather(self, g: np.ndarray, weights: np.ndarray) -> Batch:
-        """The batch for slots `g` with importance weights `weights`."""
+    def _gather(self, g: np.ndarray, weights: np.ndarray | None = None) -> Batch:
+        """The batch for slots `g` with importance weights `weights` (float32; ones if None)."""
         s = self.frame_stack
         b = g.shape[0]
+        if weights is None:
+            weights = np.ones(b, np.float32)
         idx = np.empty((b, 2 * s + 1), np.int64)
         actions = np.empty(b, np.int64)
         rewards, n_returns = np.empty(b, np.float32), np.empty(b, np.float32)
