@@ -113,6 +113,36 @@ class FiniteRange(click.ParamType):
         return x
 
 
+def usable_cores() -> int:
+    """The CPU cores this process may run on (its affinity mask; all cores where unknown)."""
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not Linux
+        return os.cpu_count() or 1
+
+
+class Threads(click.ParamType):
+    """`auto` (kept as the string, resolved by the command) or a whole number >= 1."""
+
+    name = "auto|N"
+
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> int | str:
+        if isinstance(value, int) or value == "auto":
+            n = value
+        else:
+            try:
+                n = int(str(value))
+            except ValueError:
+                self.fail(f"{value!r} is not 'auto' or a whole number of threads", param, ctx)
+        if n != "auto" and n < 1:
+            self.fail(f"{value} is not 'auto' or a number of threads >= 1", param, ctx)
+        return n
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="dqfd")
 def main() -> None:
@@ -647,11 +677,12 @@ def _resume_conflicts(
 @click.option("--quiet", is_flag=True, help="No progress display.")
 @click.option(
     "--threads",
-    type=click.IntRange(min=1),
-    default=1,
+    type=Threads(),
+    default="auto",
     show_default=True,
-    help="CPU threads for torch. More than 1 only helps on an idle machine with big nets; "
-    "when processes compete for cores, extra threads make updates several times slower.",
+    help="CPU threads for torch: auto = the cores this process may use (its CPU affinity), "
+    "for a lone run; at most that many. When processes compete for the cores (a sweep, other "
+    "runs) give 1: extra threads then make updates several times slower.",
 )
 @click.option("--bf16", "bf16_alias", is_flag=True, hidden=True, help="= --precision bf16.")
 @_config_options
@@ -667,7 +698,7 @@ def train(
     resume_dir: str | None,
     device: str,
     quiet: bool,
-    threads: int,
+    threads: int | str,
     bf16_alias: bool,
     **fields: Any,
 ) -> None:
@@ -677,13 +708,13 @@ def train(
     steps with one prioritized update each. Ctrl-C writes a checkpoint; --resume RUN_DIR
     continues it, and --resume RUN_DIR --steps N trains a run on to N steps.
     """
-    import os
-
     import torch
 
     from dqfd.device import resolve_device
 
-    cores = len(os.sched_getaffinity(0))
+    cores = usable_cores()
+    if threads == "auto":
+        threads = cores
     if threads > cores:  # more threads than cores only slow every update down
         raise click.BadParameter(
             f"{threads} is more than the {cores} CPU core{'s' * (cores != 1)} this process "

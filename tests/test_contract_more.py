@@ -441,3 +441,49 @@ def test_superblock_damage_at_any_offset_is_named_in_one_line(honest, tmp_path) 
             assert len(lines) == 1 or all(": episode_" in line for line in lines), lines
         assert sha256(path) == before and not (tmp_path / "r").exists()
     assert refused >= len(SUPERBLOCK) // 2
+
+
+# --- 5. --threads auto ---------------------------------------------------------------------------
+def threads_used(monkeypatch, *flags: str, cores: set[int] | None = None) -> tuple[int, Result]:
+    """The torch threads `dqfd train FLAGS` trains with (the training itself replaced)."""
+    import torch
+
+    import dqfd.train
+    from dqfd.train import TrainResult
+
+    seen: list[int] = []
+
+    def fake_train(cfg, out, demos, **kw) -> TrainResult:
+        seen.append(torch.get_num_threads())
+        return TrainResult(Path(out), 0, 0, 0, False, [])
+
+    monkeypatch.setattr(dqfd.train, "train", fake_train)
+    if cores is not None:
+        monkeypatch.setattr(os, "sched_getaffinity", lambda pid: cores)
+    result = run("train", "--game", "CartPole-v1", "--preset", "pdd-dqn", "--quiet", *flags)
+    return (seen[0] if seen else 0), result
+
+
+def test_threads_default_to_auto_the_cores_this_process_may_use(monkeypatch) -> None:
+    n, result = threads_used(monkeypatch)
+    assert result.exit_code == 0 and n == len(os.sched_getaffinity(0)), result.output
+    n, result = threads_used(monkeypatch, "--threads", "auto", cores={0})  # pinned to one core
+    assert result.exit_code == 0 and n == 1
+    n, result = threads_used(monkeypatch, "--threads", "1")  # as the experiment runner uses
+    assert result.exit_code == 0 and n == 1
+
+
+@pytest.mark.parametrize(
+    "value, words",
+    [
+        ("2", "2 is more than the 1 CPU core this process may use"),
+        ("0", "0 is not 'auto' or a number of threads >= 1"),
+        ("many", "'many' is not 'auto' or a whole number of threads"),
+    ],
+)
+def test_threads_beyond_the_usable_cores_are_refused_naming_the_flag(
+    value: str, words: str, monkeypatch
+) -> None:
+    n, result = threads_used(monkeypatch, "--threads", value, cores={3})
+    assert result.exit_code == 2 and n == 0
+    assert error_lines(result) == [f"Error: Invalid value for '--threads': {words}"]
