@@ -28,6 +28,12 @@ import pygame  # noqa: E402
 HUD_ROW = 24  # one line of HUD text
 HUD_HEIGHT = 2 * HUD_ROW  # status line and message line
 HUD_FONT_PX, TITLE_FONT_PX, MIN_FONT_PX = 22, 36, 12
+# The HUD's text is not smaller than this (the status line drops the game's name, which the
+# window's title has, to keep it), unless the window is resized narrower than MIN_WIDTH.
+HUD_MIN_PX = 16
+# The window is at least this wide (a narrower game is centred in it): Atari's status line fits
+# at HUD_MIN_PX, as at zoom 3.
+MIN_WIDTH = 480
 BODY_MIN_PX = 16  # a text screen's lines: wrapped rather than smaller than this
 # Left free on the screen for a window's title bar and a desktop panel.
 SCREEN_MARGIN = (20, 80)
@@ -182,6 +188,7 @@ class Hud:
         """The status line (the message goes on the line below)."""
         of = f"/{self.episodes}" if self.episodes is not None else ""
         parts = [self.game, f"ep {self.episode}{of}", f"score {self.score:g}"]
+        parts = parts if self.game else parts[1:]
         if self.lives is not None:
             parts.append(f"lives {self.lives}")
         parts.append(f"step {self.step}")
@@ -256,7 +263,7 @@ class Display:
             zoom = fits
         self.zoom = zoom
         self.frame_size = (w, h)
-        self.size = (max(1, round(w * zoom)), max(1, round(h * zoom)) + HUD_HEIGHT)
+        self.size = (max(MIN_WIDTH, round(w * zoom)), max(1, round(h * zoom)) + HUD_HEIGHT)
         self._x11 = driver == "x11"
         X_ERRORS.clear()
         if self._x11:
@@ -314,18 +321,23 @@ class Display:
 
     def _status(self, hud: Hud, width: int) -> list[pygame.Surface]:
         """The status line at the size that fits it with WIDEST_ACTION as its action (one size
-        whatever the action), shrunk or wrapped further only when even that does not fit."""
-        text = hud.text()
-        widest = replace(hud, action=max(hud.action, WIDEST_ACTION, key=len)) if hud.action else hud
-        key = (text, widest.text(), width)
-        if key not in self._rendered:
-            font, lines = self.fonts.fit(widest.text(), width)
-            if len(lines) > 1 or font.size(text)[0] > width:
-                return self._text(text, width, TEXT)
-            if len(self._rendered) > 64:
-                self._rendered.clear()
-            self._rendered[key] = [font.render(text, True, TEXT)]
-        return self._rendered[key]
+        whatever the action), from HUD_FONT_PX down to HUD_MIN_PX; without the game's name
+        when only that keeps it there; shrunk or wrapped further only when even that does not
+        fit."""
+        for shown in (hud, replace(hud, game="")):
+            text = shown.text()
+            action = max(shown.action, WIDEST_ACTION, key=len) if shown.action else ""
+            widest = replace(shown, action=action).text()
+            key = ("status", text, widest, width)
+            if key not in self._rendered:
+                font, lines = self.fonts.fit(widest, width, least=HUD_MIN_PX)
+                fits = len(lines) == 1 and font.size(text)[0] <= width
+                if len(self._rendered) > 64:
+                    self._rendered.clear()
+                self._rendered[key] = [font.render(text, True, TEXT)] if fits else None
+            if self._rendered[key] is not None:
+                return self._rendered[key]
+        return self._text(text, width, TEXT)
 
     def _hud(self, hud: Hud) -> pygame.Rect:
         """Draw the HUD bar; the area it covered (more than the bar when the message wraps)."""
@@ -340,7 +352,7 @@ class Display:
             y += line.get_height()
         second, color = (hud.message, AMBER) if hud.message else (hud.detail, TEXT)
         if second:
-            lines = self._text(second, max(1, width - 16), color)
+            lines = self._text(second, max(1, width - 16), color, least=HUD_MIN_PX)
             y = max(y, HUD_ROW)
             rows = sum(line.get_height() for line in lines)
             if y + rows > HUD_HEIGHT:  # wrapped past the bar: a dark strip over the game

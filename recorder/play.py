@@ -220,6 +220,7 @@ class KeyboardRecorder:
         self._pauses: list[list[Any]] = []
         self._message = ("", 0.0)
         self._lives: int | None = None
+        self._start_lives: int | None = None  # a game's lives at every reset (None: no lives)
         self._action = ""
         self.pace = Pace()
         self._undrawn = 0  # frames in a row not drawn
@@ -277,6 +278,7 @@ class KeyboardRecorder:
             else float(self.env.metadata.get("render_fps", 30) or 30)
         )
         _, info = self.env.reset(seed=self.seed)  # the first frame, to size the window
+        self._start_lives = self._lives_in(info)
         first = info["rgb"] if "rgb" in info else self.env.render()
         self.display = Display(f"{self.TITLE}: {s.display_name}", first.shape[:2], self.zoom)
         if self.display.warning:
@@ -493,7 +495,7 @@ class KeyboardRecorder:
         self._speed_log, self._pauses, self._action = [], [], ""
         seed = self._next_seed()
         name = self._episode_name()
-        self._lives = None  # the new episode's are known after its reset, not the last one's
+        self._lives = self._start_lives  # the new episode's, not what the last one had left
         self._update_hud(None)
         # A seeded reset reloads the ROM (about 0.1 s of CPU): say so rather than freeze.
         self.display.overlay(name.capitalize(), ["starting ..."], self.hud)
@@ -502,8 +504,7 @@ class KeyboardRecorder:
         obs, info = self.env.reset(seed=seed)
         self._next_t = time.perf_counter()
         self._held = self._pressed()  # a key held through the reset counts from step 0
-        lives = int(info.get("lives", 0))
-        self._lives = lives if lives > 0 else None
+        self._lives = self._lives_in(info)
         if self.key_map is not None and self.key_map.start_keys and self.policy is None:
             if not self._wait_for_start_key():
                 self.done = True
@@ -549,6 +550,12 @@ class KeyboardRecorder:
                 reason = end_reason_of(terminated, truncated)
                 self._save(builder.finish(reason, **self._finish_args(start_speed)))
                 return
+
+    @staticmethod
+    def _lives_in(info: dict[str, Any]) -> int | None:
+        """The lives a reset's `info` gives; None for games without lives."""
+        lives = int(info.get("lives", 0))
+        return lives if lives > 0 else None
 
     def _episode_name(self) -> str:
         """The episode being played, as the log and the starting screen name it."""

@@ -9,6 +9,7 @@ from recorder.display import (
     HUD_FONT_PX,
     HUD_HEIGHT,
     MIN_FONT_PX,
+    MIN_WIDTH,
     SCREEN_MARGIN,
     Display,
     Fonts,
@@ -54,10 +55,11 @@ def test_display_opens_at_the_zoom_that_fits_and_keeps_an_explicit_one():
     (desktop,) = pygame.display.get_desktop_sizes()[:1]
     d = Display("t", ATARI)
     assert d.zoom == fit_zoom(ATARI, desktop)
-    assert d.screen.get_size() == (160 * d.zoom, 210 * d.zoom + HUD_HEIGHT) == d.size
+    size = (max(MIN_WIDTH, 160 * d.zoom), 210 * d.zoom + HUD_HEIGHT)
+    assert d.screen.get_size() == size == d.size
     d.close()
-    d = Display("t", ATARI, zoom=2)
-    assert d.screen.get_size() == (320, 420 + HUD_HEIGHT)
+    d = Display("t", ATARI, zoom=2)  # the game 320 wide, centred in a window as wide as the HUD
+    assert d.screen.get_size() == (MIN_WIDTH, 420 + HUD_HEIGHT)
     d.close()
 
 

@@ -21,7 +21,7 @@ from datasets.format import Episode
 from datasets.reader import DemoFile
 from datasets.replay_check import replay_check
 from datasets.validate import validate
-from recorder.display import HUD_HEIGHT, Display, Hud
+from recorder.display import HUD_HEIGHT, MIN_WIDTH, Display, Hud
 from recorder.headless import resolve_policy
 from recorder.play import HUMAN_SOURCE, KeyboardRecorder
 from recorder.saver import BackgroundWriter
@@ -454,7 +454,7 @@ def test_window_keeps_drawing_while_an_episode_is_written(tmp_path, monkeypatch)
 
 def test_display_keeps_the_aspect_ratio_when_resized():
     display = Display("test", (210, 160), zoom=2)
-    assert display.screen.get_size() == (320, 420 + HUD_HEIGHT)
+    assert display.screen.get_size() == (MIN_WIDTH, 420 + HUD_HEIGHT)
     pygame.display.set_mode((1000, 500 + HUD_HEIGHT), pygame.RESIZABLE)  # as a window resize does
     display.screen = pygame.display.get_surface()
     rect = display._game_rect()

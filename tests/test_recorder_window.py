@@ -3,6 +3,8 @@ that fails (SDL dummy driver)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pygame
 import pytest
 from test_recorder import Script, recorder, tap
@@ -10,7 +12,17 @@ from test_recorder import Script, recorder, tap
 import datasets.writer
 from datasets.reader import DemoFile
 from recorder import display as display_module
-from recorder.display import BODY_MIN_PX, HUD_HEIGHT, Display, Hud, fit_zoom, remote_display
+from recorder.display import (
+    BODY_MIN_PX,
+    HUD_FONT_PX,
+    HUD_HEIGHT,
+    HUD_MIN_PX,
+    MIN_WIDTH,
+    Display,
+    Hud,
+    fit_zoom,
+    remote_display,
+)  # fmt: skip
 
 ATARI = (210, 160)
 
@@ -53,9 +65,9 @@ def test_a_failed_first_write_leaves_no_file(tmp_path, monkeypatch):
     assert not out.exists()
 
 
-def test_the_starting_overlay_does_not_show_the_last_episodes_lives(tmp_path):
+def test_the_starting_overlay_shows_the_new_episodes_lives(tmp_path):
     """Breakout served and left alone loses lives; the next episode's "starting" screen shows
-    no lives (not the last episode's), its play the new episode's 5."""
+    the new episode's 5 (not what the last one had left), and so does its play."""
     seen: list[tuple[str, int | None]] = []
 
     class Look(Script):
@@ -84,7 +96,7 @@ def test_the_starting_overlay_does_not_show_the_last_episodes_lives(tmp_path):
     rec.run()
     with DemoFile(out) as demos:
         assert demos.load(0).lives[-1] < 5  # the first episode lost some
-    assert seen == [("starting", None), ("playing", 5)]
+    assert seen == [("starting", 5), ("playing", 5)]
 
 
 @pytest.mark.parametrize("zoom", [2, 3])
@@ -104,7 +116,7 @@ def test_a_text_screen_has_one_font_size_for_its_lines():
     """The largest size at which every line fits, or BODY_MIN_PX with the longer ones
     wrapped rather than all of them shrunk."""
     d = Display("t", ATARI, zoom=2)
-    width = d.screen.get_width() - 32
+    width = 320 - 32  # a window resized to zoom 2's game width
     lines = ["Keys:", "  arrows / WASD: move, space: fire", "Recording to demos.h5 (a new file).",
              "Press Enter or space to start, Esc to quit."]  # fmt: skip
     px = d._body_px(tuple(lines), width)
@@ -143,4 +155,29 @@ def test_a_remote_display_gets_a_smaller_default_zoom(monkeypatch):
     d.close()
     d = Display("t", ATARI, zoom=3)  # asked for: kept, when it fits
     assert d.zoom == min(3, fits)
+    d.close()
+
+
+@pytest.mark.parametrize("screen", [(800, 600), (1024, 768), (1366, 768), (1920, 1080)])
+@pytest.mark.parametrize("game", ["Breakout", "MontezumaRevenge"])
+def test_the_hud_text_is_never_under_16_px_at_the_default_zoom(screen, game):
+    """At the zoom that fits each screen (2, 3, 3, 4 for Atari) the status line, with a long
+    action, a 5-digit score and step, fits on one line at HUD_MIN_PX or more: the window is at
+    least MIN_WIDTH wide, and the game's name is dropped (the title has it) only where keeping
+    it would take the text under HUD_MIN_PX."""
+    zoom = fit_zoom(ATARI, screen)
+    d = Display("t", ATARI, zoom=zoom)
+    width = d.screen.get_width() - 32
+    assert d.screen.get_width() == max(MIN_WIDTH, 160 * zoom)
+    hud = Hud(game, episode=12, score=12345, lives=4, step=12345, action="UPRIGHTFIRE", rate=15)
+    (line,) = d._status(hud, width)
+    assert line.get_height() >= d.fonts.get(HUD_MIN_PX).get_height() and line.get_width() <= width
+    widest = replace(hud, action="DOWNRIGHTFIRE").text()
+    named = d.fonts.get(HUD_MIN_PX).size(widest)[0] <= width  # kept where it fits at the least
+    text = hud.text() if named else replace(hud, game="").text()
+    widths = {d.fonts.get(px).size(text)[0] for px in range(HUD_MIN_PX, HUD_FONT_PX + 1)}
+    assert line.get_width() in widths, (line.get_width(), text)
+    message = d._text("display too slow: 12 of 15 steps/s; try --zoom 2", width, (0, 0, 0),
+                      least=HUD_MIN_PX)  # fmt: skip
+    assert all(s.get_height() >= d.fonts.get(HUD_MIN_PX).get_height() for s in message)
     d.close()
