@@ -7,7 +7,8 @@ is written. The agent comes in as a `WatchedAgent` (this package does not depend
 trainer; `dqfd.evaluate.EvalGames` is one): episode k is reset with `agent.seed(k)` and played
 by `agent.policy(k)`, so `dqfd watch` shows the games `dqfd eval` scores. The HUD's second
 line shows the Q-values of the state the agent acts on: each action's for games with few
-actions, the greedy one, the runner-up and the spread for the 18 of Atari.
+actions, the greedy one, the runner-up and the spread for the 18 of Atari; a step that explored
+(epsilon) is marked there.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from recorder.play import END_BY_COMMAND, EventHook, KeyboardRecorder, RecordRes
 # Games with at most this many actions show every action's Q-value on the HUD.
 ALL_VALUES_UP_TO = 4
 SKIPPED, STOPPED = END_BY_COMMAND["save"], END_BY_COMMAND["quit"]  # Enter, Esc
+RANDOM = "random step; "  # before the Q-values of a step whose action was not the greedy one
 
 
 class WatchedAgent(Protocol):
@@ -109,9 +111,10 @@ class Watcher(KeyboardRecorder):
         self.shown_q = None if q is None else np.array(q, dtype=float)
         if self.shown_q is None:
             return
-        if action != int(self.shown_q.argmax()):
-            self._action = self.hud.action = f"{self._action} (random)"  # exploring (eps)
-        self.hud.detail = q_text(self.shown_q, lambda a: action_label(self.settings, a))
+        text = q_text(self.shown_q, lambda a: action_label(self.settings, a))
+        # An exploring step (epsilon) is said on this line: on the status line it would change
+        # that line's font size.
+        self.hud.detail = text if action == int(self.shown_q.argmax()) else f"{RANDOM}{text}"
 
     def _written(self, index: int, episode: Episode) -> None:
         if episode.end_reason == STOPPED:

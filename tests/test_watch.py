@@ -127,10 +127,9 @@ def test_watched_games_are_dqfd_evals_games(cartpole_run):
     r = evaluate(cartpole_run, 2, eps=0.5, seed=5)
     assert result.scores == r.scores and [n for n, _ in result.saved] == r.lengths
     assert all(why in ("game_over", "time_limit") for _, why in result.saved)
-    marked = [s[2].endswith(" (random)") for s in look.seen]
-    shown = [s[2].removesuffix(" (random)") for s in look.seen]
+    marked = [s[4].startswith("random step; Q: ") for s in look.seen]
     greedy = [action_label_of_argmax(cartpole_run, s[3]) for s in look.seen]
-    assert marked == [a != g for a, g in zip(shown, greedy, strict=True)] and any(marked)
+    assert marked == [s[2] != g for s, g in zip(look.seen, greedy, strict=True)] and any(marked)
     assert lines[0] == f"episode 1/2: playing (seed {eval_seed(5, 0)})"
     assert lines[1] == f"episode 1/2: {r.scores[0]:g} points, {r.lengths[0]} steps " \
         f"({result.saved[0][1]})"  # fmt: skip
