@@ -871,16 +871,23 @@ def watch(
     except NoDisplayError as e:
         raise click.ClickException(str(e)) from None
 
+    import pygame
     import torch
+    from gymnasium import error as gym_error
 
     from dqfd.device import resolve_device
     from dqfd.evaluate import load_games
     from recorder.watch import Watcher, watch_summary
 
     torch.set_num_threads(1)  # one state a step: more threads only compete with the game
-    games, settings = load_games(run_dir, eps, seed, resolve_device(device))
-    result = Watcher(settings, games, episodes=episodes, speed=speed, zoom=zoom,
-                     echo=click.echo).run()  # fmt: skip
+    try:
+        games, settings = load_games(run_dir, eps, seed, resolve_device(device))
+        result = Watcher(settings, games, episodes=episodes, speed=speed, zoom=zoom,
+                         echo=click.echo).run()  # fmt: skip
+    except gym_error.DependencyNotInstalled as e:  # a game trained where Box2D was installed
+        raise click.ClickException(f"{run_dir}: {e}") from None
+    except pygame.error as e:
+        raise click.ClickException(f"cannot open the game window ({e})") from None
     click.echo(f"{run_dir}: {watch_summary(result)} (eps {games.eps:g})")
 
 

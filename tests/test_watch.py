@@ -205,3 +205,22 @@ def test_no_display_is_one_line_naming_eval_instead(tmp_path):
     assert line.startswith("Error: no display for the game window (DISPLAY is not set;")
     assert line.endswith(f"or play it without a window: dqfd eval {tmp_path} --video FILE")
 
+
+
+@pytest.mark.parametrize("failure", ["window", "ctrl-c"])
+def test_a_window_that_fails_or_ctrl_c_is_one_line(cartpole_run, monkeypatch, failure):
+    import recorder.play
+
+    def broken(*args, **kwargs):
+        if failure == "ctrl-c":
+            raise KeyboardInterrupt
+        raise pygame.error("Could not create window")
+
+    monkeypatch.setattr(recorder.play, "Display", broken)
+    r = CliRunner().invoke(main, ["watch", str(cartpole_run)])
+    (line,) = r.output.splitlines()
+    expected = {
+        "ctrl-c": (130, "interrupted: nothing was written"),
+        "window": (1, "Error: cannot open the game window (Could not create window)"),
+    }
+    assert (r.exit_code, line) == expected[failure]
