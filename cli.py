@@ -123,6 +123,29 @@ def usable_cores() -> int:
         return os.cpu_count() or 1
 
 
+def auto_threads() -> tuple[int, str | None]:
+    """`--threads auto`: the cores this process may use that other processes are not using
+    (its affinity, less the share of the 1-minute load average that falls on them), at least
+    1; with the reason when that is fewer than the cores. On 2 cores with a load average of
+    about 8, 2 threads ran a pre-training update 10-20x slower than 1 thread did (threads that
+    wait for each other at every operation, one of them off its core)."""
+    import os
+
+    cores = usable_cores()
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):  # not available: take the cores as free
+        return cores, None
+    busy = load / (os.cpu_count() or cores)  # the share of every core others keep busy
+    n = max(1, min(cores, round(cores * (1 - busy))))
+    if n == cores:
+        return n, None
+    return n, (
+        f"--threads auto: {n} thread{'s' * (n != 1)}, not {cores}: load average {load:.1f} on "
+        f"{os.cpu_count()} cores (other processes use them; give --threads to choose)"
+    )
+
+
 class Threads(click.ParamType):
     """`auto` (kept as the string, resolved by the command) or a whole number >= 1."""
 
@@ -680,9 +703,10 @@ def _resume_conflicts(
     type=Threads(),
     default="auto",
     show_default=True,
-    help="CPU threads for torch: auto = the cores this process may use (its CPU affinity), "
-    "for a lone run; at most that many. When processes compete for the cores (a sweep, other "
-    "runs) give 1: extra threads then make updates several times slower.",
+    help="CPU threads for torch, at most the cores this process may use (its CPU affinity). "
+    "auto: those cores less the ones the load average shows busy, at least 1 (said when "
+    "fewer): threads that compete with other processes for cores make updates many times "
+    "slower. Sweeps run one thread per job.",
 )
 @click.option("--bf16", "bf16_alias", is_flag=True, hidden=True, help="= --precision bf16.")
 @_config_options
@@ -714,7 +738,9 @@ def train(
 
     cores = usable_cores()
     if threads == "auto":
-        threads = cores
+        threads, why = auto_threads()
+        if why is not None:
+            click.echo(why, err=True)
     if threads > cores:  # more threads than cores only slow every update down
         raise click.BadParameter(
             f"{threads} is more than the {cores} CPU core{'s' * (cores != 1)} this process "

@@ -430,8 +430,8 @@ def test_superblock_damage_at_any_offset_is_named_in_one_line(honest, tmp_path) 
         if run("inspect", str(path)).exit_code == 0:  # unused byte: content proven intact
             continue
         refused += 1
-        for args in (["inspect", "--quick", str(path)], ["inspect", "--json", str(path)],
-                     ["train", "--demos", str(path), "--out", str(tmp_path / "r"), "--quiet"]):  # fmt: skip
+        train = ["train", "--demos", str(path), "--out", str(tmp_path / "r"), "--quiet"]
+        for args in (["inspect", "--quick", str(path)], ["inspect", "--json", str(path)], train):
             result = run(*args)
             assert result.exit_code == 1, (offset, args, result.output)
             lines = error_lines(result)
@@ -444,7 +444,13 @@ def test_superblock_damage_at_any_offset_is_named_in_one_line(honest, tmp_path) 
 
 
 # --- 5. --threads auto ---------------------------------------------------------------------------
-def threads_used(monkeypatch, *flags: str, cores: set[int] | None = None) -> tuple[int, Result]:
+def threads_used(
+    monkeypatch,
+    *flags: str,
+    cores: set[int] | None = None,
+    load: float | None = 0.0,
+    total: int = 4,
+) -> tuple[int, Result]:
     """The torch threads `dqfd train FLAGS` trains with (the training itself replaced)."""
     import torch
 
@@ -460,15 +466,33 @@ def threads_used(monkeypatch, *flags: str, cores: set[int] | None = None) -> tup
     monkeypatch.setattr(dqfd.train, "train", fake_train)
     if cores is not None:
         monkeypatch.setattr(os, "sched_getaffinity", lambda pid: cores)
+    if load is not None:
+        monkeypatch.setattr(os, "getloadavg", lambda: (load, load, load))
+        monkeypatch.setattr(os, "cpu_count", lambda: total)
     result = run("train", "--game", "CartPole-v1", "--preset", "pdd-dqn", "--quiet", *flags)
     return (seen[0] if seen else 0), result
 
 
 def test_threads_default_to_auto_the_cores_this_process_may_use(monkeypatch) -> None:
-    n, result = threads_used(monkeypatch)
-    assert result.exit_code == 0 and n == len(os.sched_getaffinity(0)), result.output
+    """auto: the cores of the process's affinity on an idle machine; fewer, and a line saying
+    why, when the load average shows other processes using them."""
+    n, result = threads_used(monkeypatch, cores={0, 1, 2})  # 3 of the machine's 4, idle
+    assert result.exit_code == 0 and n == 3, result.output
+    assert "--threads auto" not in result.output
     n, result = threads_used(monkeypatch, "--threads", "auto", cores={0})  # pinned to one core
     assert result.exit_code == 0 and n == 1
+    n, result = threads_used(monkeypatch, cores={0, 1}, load=1.0, total=2)  # one core busy
+    assert result.exit_code == 0 and n == 1
+    assert result.stderr.splitlines()[0] == (
+        "--threads auto: 1 thread, not 2: load average 1.0 on 2 cores (other processes use "
+        "them; give --threads to choose)"
+    )
+    n, result = threads_used(monkeypatch, cores={0, 1}, load=9.0, total=2)  # overloaded
+    assert result.exit_code == 0 and n == 1
+    n, result = threads_used(monkeypatch, cores={0, 1, 2, 3}, load=2.0, total=4)  # half busy
+    assert result.exit_code == 0 and n == 2
+    n, result = threads_used(monkeypatch, "--threads", "2", cores={0, 1}, load=9.0, total=2)
+    assert result.exit_code == 0 and n == 2  # asked for: given (bounded by the cores only)
     n, result = threads_used(monkeypatch, "--threads", "1")  # as the experiment runner uses
     assert result.exit_code == 0 and n == 1
 

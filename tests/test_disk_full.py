@@ -76,8 +76,9 @@ def test_record_rgb_past_the_file_size_limit_ends_in_one_line_not_a_segfault(tmp
     """Was: the error line, then a segmentation fault at exit (139) from HDF5 closing again a
     dataset whose file had been freed by the failed close."""
     out = tmp_path / "rgb.h5"
-    r = limited(1_500_000, "record", "--headless", "--policy", "random", "--game", "breakout",
-                "--rgb", "--episodes", "40", "--seed", "1", "--out", str(out), cwd=tmp_path)  # fmt: skip
+    args = ["record", "--headless", "--policy", "random", "--game", "breakout", "--rgb",
+            "--episodes", "40", "--seed", "1", "--out", str(out)]  # fmt: skip
+    r = limited(1_500_000, *args, cwd=tmp_path)
     assert r.returncode == 1, (r.returncode, r.stderr[-2000:])
     assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr, r.stderr[-2000:]
     errors = [line for line in r.stderr.splitlines() if line.startswith("Error:")]
