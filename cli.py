@@ -123,27 +123,21 @@ def usable_cores() -> int:
         return os.cpu_count() or 1
 
 
-def auto_threads() -> tuple[int, str | None]:
+def auto_threads() -> int:
     """`--threads auto`: the cores this process may use that other processes are not using
     (its affinity, less the share of the 1-minute load average that falls on them), at least
-    1; with the reason when that is fewer than the cores. On 2 cores with a load average of
-    about 8, 2 threads ran a pre-training update 10-20x slower than 1 thread did (threads that
-    wait for each other at every operation, one of them off its core)."""
+    1. On 2 cores with a load average of about 8, 2 threads ran a pre-training update 10-20x
+    slower than 1 thread did (threads that wait for each other at every operation, one of them
+    off its core)."""
     import os
 
     cores = usable_cores()
     try:
         load = os.getloadavg()[0]
     except (AttributeError, OSError):  # not available: take the cores as free
-        return cores, None
+        return cores
     busy = load / (os.cpu_count() or cores)  # the share of every core others keep busy
-    n = max(1, min(cores, round(cores * (1 - busy))))
-    if n == cores:
-        return n, None
-    return n, (
-        f"--threads auto: {n} thread{'s' * (n != 1)}, not {cores}: load average {load:.1f} on "
-        f"{os.cpu_count()} cores (other processes use them; give --threads to choose)"
-    )
+    return max(1, min(cores, round(cores * (1 - busy))))
 
 
 class Threads(click.ParamType):
@@ -704,9 +698,9 @@ def _resume_conflicts(
     default="auto",
     show_default=True,
     help="CPU threads for torch, at most the cores this process may use (its CPU affinity). "
-    "auto: those cores less the ones the load average shows busy, at least 1 (said when "
-    "fewer): threads that compete with other processes for cores make updates many times "
-    "slower. Sweeps run one thread per job.",
+    "auto: those cores less the ones the load average shows busy, at least 1: threads that "
+    "compete with other processes for cores make updates many times slower. Sweeps run one "
+    "thread per job.",
 )
 @click.option("--bf16", "bf16_alias", is_flag=True, hidden=True, help="= --precision bf16.")
 @_config_options
@@ -737,10 +731,8 @@ def train(
     from dqfd.device import resolve_device
 
     cores = usable_cores()
-    if threads == "auto":
-        threads, why = auto_threads()
-        if why is not None:
-            click.echo(why, err=True)
+    if threads == "auto":  # silent: a refusal below stays the one line on stderr
+        threads = auto_threads()
     if threads > cores:  # more threads than cores only slow every update down
         raise click.BadParameter(
             f"{threads} is more than the {cores} CPU core{'s' * (cores != 1)} this process "

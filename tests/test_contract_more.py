@@ -474,19 +474,14 @@ def threads_used(
 
 
 def test_threads_default_to_auto_the_cores_this_process_may_use(monkeypatch) -> None:
-    """auto: the cores of the process's affinity on an idle machine; fewer, and a line saying
-    why, when the load average shows other processes using them."""
+    """auto: the cores of the process's affinity on an idle machine; fewer when the load
+    average shows other processes using them."""
     n, result = threads_used(monkeypatch, cores={0, 1, 2})  # 3 of the machine's 4, idle
     assert result.exit_code == 0 and n == 3, result.output
-    assert "--threads auto" not in result.output
     n, result = threads_used(monkeypatch, "--threads", "auto", cores={0})  # pinned to one core
     assert result.exit_code == 0 and n == 1
     n, result = threads_used(monkeypatch, cores={0, 1}, load=1.0, total=2)  # one core busy
-    assert result.exit_code == 0 and n == 1
-    assert result.stderr.splitlines()[0] == (
-        "--threads auto: 1 thread, not 2: load average 1.0 on 2 cores (other processes use "
-        "them; give --threads to choose)"
-    )
+    assert result.exit_code == 0 and n == 1 and result.stderr == ""
     n, result = threads_used(monkeypatch, cores={0, 1}, load=9.0, total=2)  # overloaded
     assert result.exit_code == 0 and n == 1
     n, result = threads_used(monkeypatch, cores={0, 1, 2, 3}, load=2.0, total=4)  # half busy
