@@ -3,11 +3,20 @@
 checksum verified), against the baseline of loading every episode into memory.
 
     .venv/bin/python benchmarks/bench_inspect.py --episodes 100 --steps 2500
+
+`--small N` times many small episodes instead: N one-step episodes, `dqfd inspect --quick`
+(the whole command, tables printed) and its validate + summarize, in this tree and, with
+`--baseline DIR` (a copy of an older tree, e.g. `git archive <commit> | tar -x -C DIR`), in
+that one, alternating, in the same run; CPU seconds (user + system) are the figure, as they
+move less than wall time with the load of a shared machine.
+
+    .venv/bin/python benchmarks/bench_inspect.py --small 5000 --baseline /tmp/before
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -65,6 +74,54 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
 
 
+def cpu_run(cwd: Path, argv: list[str]) -> tuple[float, float]:
+    """Wall and CPU seconds (user + system) of one child process run in `cwd`."""
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(argv, cwd=cwd, check=True, stdout=subprocess.DEVNULL,
+                   env={**os.environ, "PYTHONPATH": str(cwd)})  # fmt: skip
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
+
+
+def small_episodes(n: int, baseline: Path | None, rounds: int) -> None:
+    """`dqfd inspect --quick` on n one-step episodes, here and in `baseline`, alternating."""
+    import statistics
+
+    trees = {"this tree": REPO, **({"baseline": baseline} if baseline else {})}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "small.h5"
+        seconds, _ = run(MAKE, str(path), str(n), "1")
+        print(f"file: {n} episodes x 1 step, {path.stat().st_size / 2**20:.0f} MB "
+              f"(written in {seconds:.1f} s)")  # fmt: skip
+        jobs = {
+            "dqfd inspect --quick": [sys.executable, "-m", "cli", "inspect", "--quick", str(path)],
+            "validate + summarize, --quick": [sys.executable, "-c", INSPECT, str(path), "quick"],
+        }
+        times: dict[tuple[str, str], list[tuple[float, float]]] = {}
+        for _ in range(rounds):
+            for job, argv in jobs.items():
+                for tree, where in trees.items():
+                    times.setdefault((job, tree), []).append(cpu_run(where, argv))
+    for job in jobs:
+        cells = []
+        for tree in trees:
+            wall = statistics.median(w for w, _ in times[(job, tree)])
+            cpu = statistics.median(c for _, c in times[(job, tree)])
+            cells.append(f"{tree} {cpu:6.2f} s CPU ({wall:6.2f} s wall)")
+        line = f"{job:30s}: " + "; ".join(cells)
+        if baseline:
+            base = statistics.median(c for _, c in times[(job, "baseline")])
+            here = statistics.median(c for _, c in times[(job, "this tree")])
+            line += f"; baseline / this tree: {base / here:.1f}x CPU"
+        print(line)
+    print(f"medians of {rounds} rounds")
+
+
 def run(code: str, *args: str) -> tuple[float, float]:
     """Seconds and peak resident MB (the child prints its own) of `python -c code args`."""
     t0 = time.perf_counter()
@@ -80,8 +137,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--steps", type=int, default=2500)
+    ap.add_argument("--small", type=int, help="N one-step episodes, --quick only (see above)")
+    ap.add_argument("--baseline", type=Path, help="an older tree to time beside this one")
+    ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
     print(describe())
+    if args.small:
+        small_episodes(args.small, args.baseline, args.rounds)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "large.h5"
         seconds, _ = run(MAKE, str(path), str(args.episodes), str(args.steps))

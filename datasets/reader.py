@@ -121,6 +121,9 @@ class DemoFile:
         self.damaged: dict[str, str] = {}
         self._strict = strict
         self._attrs: dict[str, dict[str, Any]] = {}  # each episode's attributes, read on open
+        # The actions and rewards validation read, (group, name) -> rows, so that the summary
+        # does not open and read them again (it concatenates them all anyway).
+        self.checked_columns: dict[tuple[str, str], np.ndarray] = {}
         try:
             self._check_root()
             self.episodes: list[EpisodeInfo] = []

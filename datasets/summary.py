@@ -87,6 +87,12 @@ def action_histogram(actions: np.ndarray, names: tuple[str, ...]) -> list[dict[s
     ]
 
 
+def _column(demos: DemoFile, i: int, key: str) -> np.ndarray:
+    """A small column of the i-th episode: as validation read it, else from the file."""
+    rows = demos.checked_columns.get((demos.episodes[i].name, key))
+    return demos.group(i)[key][()] if rows is None else rows
+
+
 def summarize(demos: DemoFile, report: Report | None = None) -> dict[str, Any]:
     """The whole summary of an open demo file.
 
@@ -96,8 +102,8 @@ def summarize(demos: DemoFile, report: Report | None = None) -> dict[str, Any]:
     invalid = report.invalid_episodes if report is not None else set()
     rows = [episode_row(e, e.name not in invalid) for e in demos.episodes]
     good = [i for i, e in enumerate(demos.episodes) if e.name not in invalid]
-    actions = [demos.group(i)["actions"][()] for i in good]
-    rewards = [demos.group(i)["rewards"][()] for i in good]
+    actions = [_column(demos, i, "actions") for i in good]
+    rewards = [_column(demos, i, "rewards") for i in good]
     all_actions = np.concatenate(actions) if actions else np.zeros(0, np.int64)
     all_rewards = np.concatenate(rewards) if rewards else np.zeros(0, np.float32)
     scores = np.array([demos.episodes[i].score for i in good], dtype=np.float64)

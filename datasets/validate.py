@@ -448,11 +448,12 @@ class _Checker:
         if n < 1:
             self.add(name, "length", "the episode has no steps; an episode needs at least one")
             return n, set()  # nothing to read
+        frame_sets = {"observations": obs, "rgb": rgb}
         for key in frame_rows:
             if self.frames:
-                self.read_frames(name, g, key)
+                self.read_frames(name, frame_sets[key], key)
             else:
-                self.data_digest(name, key, g[key], None)
+                self.data_digest(name, key, frame_sets[key], None)
         return n, good
 
     def checksum(self, name: str, key: str, d: h5py.Dataset) -> None:
@@ -461,10 +462,9 @@ class _Checker:
         if self.demos.checksums and not d.fletcher32:
             self.add(name, key, "no Fletcher-32 checksum: damage cannot be detected", "warning")
 
-    def read_frames(self, name: str, g: h5py.Group, key: str) -> None:
-        """Read every chunk of a frame dataset: report the chunks that cannot be read (a
-        checksum or decompression failure) and non-finite vector observations."""
-        d = g[key]
+    def read_frames(self, name: str, d: h5py.Dataset, key: str) -> None:
+        """Read every chunk of the frame dataset `key`: report the chunks that cannot be read
+        (a checksum or decompression failure) and non-finite vector observations."""
         rows = max(1, d.chunks[0] if d.chunks else d.shape[0])
         step = rows * FRAME_BLOCK_CHUNKS
         bad: list[tuple[int, str]] = []
@@ -507,6 +507,9 @@ class _Checker:
                 self.add(name, key, f"cannot be read ({read_error(e)})")
             else:
                 self.data_digest(name, key, self.columns[key], data_digest(cols[key]))
+        for key in ("actions", "rewards"):  # the summary's (of valid episodes only)
+            if key in cols:
+                self.demos.checked_columns[(name, key)] = cols[key]
         if "actions" in cols:
             settings_json = str(_attr(self.ep_attrs.get("settings", self.settings.to_json())))
             try:
