@@ -7,8 +7,8 @@ tensors that share their memory (`as_tensors`) and loads them memory-mapped. Eac
 runs in its own process on a buffer of `--transitions` synthetic 84x84 Atari transitions, so
 each peak of resident memory is its own.
 
-    python benchmarks/bench_checkpoint.py                       # 200,000 transitions (1.4 GB)
-    python benchmarks/bench_checkpoint.py --transitions 50000
+    python -m benchmarks.bench_checkpoint                       # 200,000 transitions (1.4 GB)
+    python -m benchmarks.bench_checkpoint --transitions 50000
 """
 
 from __future__ import annotations
@@ -25,13 +25,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks.bench_replay import fill, rss_bytes
+from benchmarks.machine import describe
+from dqfd.checkpoint import as_arrays, as_tensors
+from dqfd.replay import PrioritizedReplay
+from dqfd.train import read_checkpoint
 
-from benchmarks.bench_replay import fill, rss_bytes  # noqa: E402
-from benchmarks.machine import describe  # noqa: E402
-from dqfd.checkpoint import as_arrays, as_tensors  # noqa: E402
-from dqfd.replay import PrioritizedReplay  # noqa: E402
-from dqfd.train import read_checkpoint  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 METHODS = {
     "pickled arrays": "torch.save of the state with numpy arrays, torch.load",
@@ -95,10 +95,11 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for method in METHODS:
-            cmd = [sys.executable, __file__, "--worker", method, "--path", f"{tmp}/ck.pt"]
-            cmd += ["--transitions", str(args.transitions), "--seed", str(args.seed)]
+            cmd = [sys.executable, "-m", "benchmarks.bench_checkpoint", "--worker", method]
+            cmd += ["--path", f"{tmp}/ck.pt", "--transitions", str(args.transitions)]
+            cmd += ["--seed", str(args.seed)]
             print(f"  {method} ...", file=sys.stderr, flush=True)
-            out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+            out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=True).stdout
             results[method] = json.loads(out.strip().splitlines()[-1])
     buf = results["tensors (dqfd)"]["buffer_bytes"]
     print(f"buffer: {args.transitions:,} Atari transitions, {buf / 1e9:.2f} GB of arrays")

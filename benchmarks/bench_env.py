@@ -1,6 +1,6 @@
 """Environment steps/s: the project's `make_env` Atari env against bare ale_py, same preprocessing.
 
-    .venv/bin/python benchmarks/bench_env.py [--game breakout] [--steps 2000] [--rounds 5]
+    .venv/bin/python -m benchmarks.bench_env [--game breakout] [--steps 2000] [--rounds 5]
 
 Every variant plays the same uniformly random actions (full 18-action set, frame skip 4, max
 of the last two grey screens, 84x84 INTER_AREA resize, one frame per observation, no sticky
@@ -26,14 +26,12 @@ import argparse
 import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks.machine import describe  # noqa: E402
-from datasets.env import make_env, resolve_game, settings_for  # noqa: E402
-from datasets.frames import pool_and_resize  # noqa: E402
+from benchmarks.machine import describe
+from datasets.env import make_env, resolve_game, settings_for
+from datasets.frames import pool_and_resize
 
 Stepper = Callable[[np.ndarray], None]  # plays the given actions
 

@@ -5,13 +5,12 @@ both, and reports agent steps per second next to the baseline measured in the sa
 environment factory producing the same number of steps. Also times `rgb_to_grey` against
 OpenCV's RGB->grey on the same screens.
 
-    .venv/bin/python benchmarks/bench_import.py --rows 2001
+    .venv/bin/python -m benchmarks.bench_import --rows 2001
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -19,15 +18,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
-from importer_fixtures import atari_head_trial  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks.machine import describe  # noqa: E402
-from datasets.env import make_env, settings_for  # noqa: E402
-from datasets.frames import rgb_to_grey  # noqa: E402
-from datasets.importers.atari_head import import_trial  # noqa: E402
+from benchmarks.machine import describe
+from datasets.env import make_env, settings_for
+from datasets.frames import rgb_to_grey
+from datasets.importers.atari_head import import_trial
+from tests.importer_fixtures import atari_head_trial
 
 
 def main() -> None:

@@ -4,7 +4,7 @@ Runs the same random kill delays against the current two-flush `DemoWriter.write
 against the single-flush version it replaced (the baseline), and counts, per writer, files
 that no longer open or lost an episode whose `write()` had returned.
 
-    .venv/bin/python benchmarks/bench_kill_writes.py --trials 150 --seed 5
+    .venv/bin/python -m benchmarks.bench_kill_writes --trials 150 --seed 5
 """
 
 from __future__ import annotations
@@ -18,17 +18,16 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks.machine import describe  # noqa: E402
+from benchmarks.machine import describe
+from tests.synthetic import check_survivors
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(REPO / "tests"), str(REPO)]
 
+# run as `python -c CHILD` in REPO, which puts REPO on sys.path for `tests.synthetic`
 CHILD = r"""
 import sys
-sys.path[:0] = ["tests", "."]
 import h5py
-from synthetic import SETTINGS, synthetic_episode
+from tests.synthetic import SETTINGS, synthetic_episode
 import datasets.writer as W
 from datasets.format import episode_name
 
@@ -59,7 +58,6 @@ while True:
 def trial(path: Path, writer: str, delay: float) -> str:
     """Kill one writing child after `delay` s; 'ok', 'ok+temp' or 'damaged: ...'."""
     import h5py
-    from test_format import check_survivors
 
     proc = subprocess.Popen(
         [sys.executable, "-c", CHILD, str(path), writer], cwd=REPO, stdout=subprocess.PIPE,

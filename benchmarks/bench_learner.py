@@ -1,6 +1,6 @@
 """Learner updates/s: the full DQfD update in fp32 and bf16 against bare network passes, same run.
 
-    .venv/bin/python benchmarks/bench_learner.py [--iters 30] [--threads 2] [--device cpu]
+    .venv/bin/python -m benchmarks.bench_learner [--iters 30] [--threads 2] [--device cpu]
 
 One minibatch of 32 stacked Atari states (from data/sample_demos.h5 through the prioritized
 replay when it exists, else random frames) is used by every variant. All Atari variants use
@@ -37,19 +37,16 @@ from __future__ import annotations
 import argparse
 import copy
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from benchmarks.machine import describe  # noqa: E402
-from dqfd.agent import Agent  # noqa: E402
-from dqfd.config import Config  # noqa: E402
-from dqfd.precision import bf16_support  # noqa: E402
+from benchmarks.machine import describe
+from dqfd.agent import Agent
+from dqfd.config import Config
+from dqfd.precision import bf16_support
 
 SAMPLE = Path(__file__).resolve().parents[1] / "data" / "sample_demos.h5"
 

@@ -2,7 +2,7 @@
 and what the Fletcher-32 checksums of format version 2 and the CRC-32 digests of version 3 cost
 when reading and verifying it.
 
-    .venv/bin/python benchmarks/bench_load.py [--transitions 75000] [--rounds 3]
+    .venv/bin/python -m benchmarks.bench_load [--transitions 75000] [--rounds 3]
 
 The file is made once (cached in $XDG_CACHE_HOME/dqfd-bench or ~/.cache/dqfd-bench) from the
 real Breakout frames of data/sample_demos.h5, its episodes written again and again through
@@ -33,13 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-from benchmarks.machine import describe  # noqa: E402
-from datasets.env import log_reward  # noqa: E402
-from datasets.reader import DemoFile  # noqa: E402
-from datasets.writer import DemoWriter  # noqa: E402
+from benchmarks.machine import describe
+from datasets.env import log_reward
+from datasets.reader import DemoFile
+from datasets.writer import DemoWriter
 
+REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "data" / "sample_demos.h5"
 
 

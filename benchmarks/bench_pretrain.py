@@ -1,7 +1,7 @@
 """Pre-training efficiency: updates until the greedy policy agrees with the demonstrator.
 
-    python benchmarks/bench_pretrain.py --synthetic              # the data-defect check
-    python benchmarks/bench_pretrain.py --demos experiments/demos/pong.h5 --updates 3000
+    python -m benchmarks.bench_pretrain --synthetic              # the data-defect check
+    python -m benchmarks.bench_pretrain --demos experiments/demos/pong.h5 --updates 3000
 
 10% of the demo transitions (blocks of 100 consecutive steps, drawn with a fixed seed) are
 held out; the rest are cut into pieces at the held-out blocks (each piece ends as a time-limit
@@ -37,9 +37,7 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from benchmarks.machine import describe  # noqa: E402
+from benchmarks.machine import describe
 
 LEVELS = (0.5, 0.8, 0.9)
 SYNTHETIC_ACTIONS = (0, 2, 3, 4)  # NOOP, UP, RIGHT, LEFT

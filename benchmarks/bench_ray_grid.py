@@ -1,6 +1,6 @@
 """Ray's cost per run: the same small grid through the local process pool and a local Ray instance.
 
-    .venv/bin/python benchmarks/bench_ray_grid.py [--seeds 2] [--jobs 2] [--rounds 2]
+    .venv/bin/python -m benchmarks.bench_ray_grid [--seeds 2] [--jobs 2] [--rounds 2]
 
 The grid: MountainCar-v0 and CartPole-v1 (demos recorded once with the scripted
 demonstrators, 2 episodes each) x dqfd and pdd-dqn x `--seeds` seeds, a tiny budget so that
@@ -23,9 +23,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks.machine import describe
+
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-from benchmarks.machine import describe  # noqa: E402
 
 TESTBEDS = (("bmc", "MountainCar-v0", "mountaincar"), ("bcp", "CartPole-v1", "cartpole"))
 

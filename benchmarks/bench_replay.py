@@ -12,8 +12,8 @@ memory bandwidth bounds that copy, so ours is timed with each `--gather-threads`
 Memory per transition is every array's bytes divided by the capacity (ours), and the growth
 of the process's resident memory while filling, divided by the capacity (both).
 
-    python benchmarks/bench_replay.py                 # 1,000,000 transitions, ~7 GB each
-    python benchmarks/bench_replay.py --capacity 100000
+    python -m benchmarks.bench_replay                 # 1,000,000 transitions, ~7 GB each
+    python -m benchmarks.bench_replay --capacity 100000
 """
 
 from __future__ import annotations
@@ -28,10 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from benchmarks.machine import describe  # noqa: E402
-from dqfd.replay import PrioritizedReplay  # noqa: E402
+from benchmarks.machine import describe
+from dqfd.replay import PrioritizedReplay
 
 FRAME = (84, 84)
 FRAME_BYTES = FRAME[0] * FRAME[1]

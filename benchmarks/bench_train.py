@@ -1,7 +1,7 @@
 """`dqfd train` end to end: pre-training updates/s and interaction steps/s of the whole process,
 in fp32 and the default precision, against the sum of the loop's parts measured in this run.
 
-    .venv/bin/python benchmarks/bench_train.py [--threads 2] [--rounds 2]
+    .venv/bin/python -m benchmarks.bench_train [--threads 2] [--rounds 2]
 
 Each rate comes from two `dqfd train` processes on data/sample_demos.h5 (Breakout) that differ
 only in length (--pretrain-updates A vs B with --steps 0; --steps A vs B with no pre-training),
@@ -31,17 +31,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from benchmarks.machine import describe
+from datasets.env import log_reward, make_env
+from dqfd.agent import Agent, FrameStack
+from dqfd.config import Config
+from dqfd.precision import resolve_precision
+from dqfd.replay import PrioritizedReplay
+from dqfd.train import load_demos
+
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from benchmarks.machine import describe  # noqa: E402
-from datasets.env import log_reward, make_env  # noqa: E402
-from dqfd.agent import Agent, FrameStack  # noqa: E402
-from dqfd.config import Config  # noqa: E402
-from dqfd.precision import resolve_precision  # noqa: E402
-from dqfd.replay import PrioritizedReplay  # noqa: E402
-from dqfd.train import load_demos  # noqa: E402
-
 SAMPLE = REPO / "data" / "sample_demos.h5"
 CAPACITY = 100_000  # agent transitions: the paper's 1M would only cost memory here
 

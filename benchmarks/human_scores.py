@@ -1,6 +1,6 @@
 """Scores of the simulated human players (recorder/human.py) against published human scores.
 
-    .venv/bin/python benchmarks/human_scores.py [--games pong,breakout,freeway]
+    .venv/bin/python -m benchmarks.human_scores [--games pong,breakout,freeway]
         [--skills average,novice,expert] [--episodes 12] [--set noise=1.2 ...]
 
 Plays whole games headless at full speed (episode seeds 0..N-1, recorder seed 0, the
@@ -14,14 +14,12 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from datasets.env import FRAMES_PER_SECOND, make_env, settings_for  # noqa: E402
-from datasets.episode import rollout  # noqa: E402
-from recorder.human import GAMES, HUMAN_REFERENCE, HumanPlayer, with_skill  # noqa: E402
+from datasets.env import FRAMES_PER_SECOND, make_env, settings_for
+from datasets.episode import rollout
+from recorder.human import GAMES, HUMAN_REFERENCE, HumanPlayer, with_skill
 
 
 def play(game: str, skill: str, episodes: int, changes: dict[str, float]) -> list[float]:

@@ -1,14 +1,14 @@
 """Run every benchmark script and write benchmarks/RESULTS.md.
 
-    .venv/bin/python benchmarks/run_all.py                  # full sizes (bench_replay: ~14 GB)
-    .venv/bin/python benchmarks/run_all.py --quick          # small sizes, a minute or two
-    .venv/bin/python benchmarks/run_all.py --only env,load  # a subset, by name
+    .venv/bin/python -m benchmarks.run_all                  # full sizes (bench_replay: ~14 GB)
+    .venv/bin/python -m benchmarks.run_all --quick          # small sizes, a minute or two
+    .venv/bin/python -m benchmarks.run_all --only env,load  # a subset, by name
 
-Each script (benchmarks/bench_*.py) runs in its own process, one after another, and measures
-its figures against a baseline in the same run. RESULTS.md gets a summary table (each
-benchmark's headline lines, the command, exit status and wall time), the machine, and every
-script's full output (its markdown tables) under its command. A script that fails or times
-out is reported as such; the others still run.
+Each script (benchmarks/bench_*.py) runs in its own process, as `python -m benchmarks.NAME`
+from the repository root, one after another, and measures its figures against a baseline in
+the same run. RESULTS.md gets a summary table (each benchmark's headline lines, the command,
+exit status and wall time), the machine, and every script's full output (its markdown tables)
+under its command. A script that fails or times out is reported as such; the others still run.
 """
 
 from __future__ import annotations
@@ -23,24 +23,23 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks.machine import describe  # noqa: E402
+from benchmarks.machine import describe
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 
-# name -> (script, full-size arguments, quick arguments)
+# name -> (module in benchmarks/, full-size arguments, quick arguments)
 BENCHMARKS: dict[str, tuple[str, list[str], list[str]]] = {
-    "env": ("bench_env.py", [], ["--steps", "300", "--rounds", "2"]),
-    "replay": ("bench_replay.py", [], ["--capacity", "100000", "--iters", "300", "--warmup", "50"]),
-    "learner": ("bench_learner.py", [], ["--iters", "5", "--warmup", "1"]),
-    "train": ("bench_train.py", [], ["--rounds", "1", "--updates", "20", "60", "--steps", "20",
-                                     "60", "--parts-iters", "10"]),
-    "load": ("bench_load.py", [], ["--transitions", "20000", "--rounds", "1"]),
-    "checkpoint": ("bench_checkpoint.py", [], ["--transitions", "20000"]),
-    "recorder": ("bench_recorder.py", [], ["--steps", "300"]),
-    "import": ("bench_import.py", [], ["--rows", "401"]),
-    "ray_grid": ("bench_ray_grid.py", ["--seeds", "4"], ["--seeds", "1", "--rounds", "1"]),
+    "env": ("bench_env", [], ["--steps", "300", "--rounds", "2"]),
+    "replay": ("bench_replay", [], ["--capacity", "100000", "--iters", "300", "--warmup", "50"]),
+    "learner": ("bench_learner", [], ["--iters", "5", "--warmup", "1"]),
+    "train": ("bench_train", [], ["--rounds", "1", "--updates", "20", "60", "--steps", "20",
+                                  "60", "--parts-iters", "10"]),
+    "load": ("bench_load", [], ["--transitions", "20000", "--rounds", "1"]),
+    "checkpoint": ("bench_checkpoint", [], ["--transitions", "20000"]),
+    "recorder": ("bench_recorder", [], ["--steps", "300"]),
+    "import": ("bench_import", [], ["--rows", "401"]),
+    "ray_grid": ("bench_ray_grid", ["--seeds", "4"], ["--seeds", "1", "--rounds", "1"]),
 }
 
 
@@ -73,10 +72,11 @@ def git_commit() -> str:
 
 
 def run_one(name: str, quick: bool, timeout: float) -> Outcome:
-    script, full, small = BENCHMARKS[name]
+    stem, full, small = BENCHMARKS[name]
+    module = f"benchmarks.{stem}"
     args = small if quick else full
-    cmd = [sys.executable, str(HERE / script), *args]
-    shown = " ".join([".venv/bin/python", f"benchmarks/{script}", *map(shlex.quote, args)])
+    cmd = [sys.executable, "-m", module, *args]
+    shown = " ".join([".venv/bin/python", "-m", module, *map(shlex.quote, args)])
     env = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
     print(f"running {shown}", flush=True)
     t0 = time.monotonic()
@@ -105,7 +105,7 @@ def render(outcomes: list[Outcome], quick: bool, machine_line: str) -> str:
     lines = [
         "# Benchmark results",
         "",
-        f"Written by `.venv/bin/python benchmarks/run_all.py{' --quick' if quick else ''}` on "
+        f"Written by `.venv/bin/python -m benchmarks.run_all{' --quick' if quick else ''}` on "
         f"{now}, commit {git_commit()}.",
         "",
         f"Machine: {machine_line}.",

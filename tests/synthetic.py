@@ -1,4 +1,8 @@
-"""Hand-made episodes with known contents, for tests of the format and the dataset layer."""
+"""Hand-made episodes with known contents, for tests of the format and the dataset layer, and
+the check of what a killed writer left (tests/test_format.py, benchmarks/bench_kill_writes.py).
+
+The tests import this module as `synthetic` (pytest puts tests/ on sys.path); the benchmarks
+import it as `tests.synthetic` (`python -m benchmarks.NAME` from the repository root)."""
 
 from __future__ import annotations
 
@@ -9,6 +13,8 @@ import numpy as np
 
 from datasets.env import EnvSettings
 from datasets.format import Episode
+from datasets.reader import DemoFile
+from datasets.validate import validate
 from datasets.writer import DemoWriter
 
 SETTINGS = EnvSettings(game="breakout")
@@ -43,6 +49,41 @@ def synthetic_episode(
         rgb=rng.integers(0, 255, (n + 1, 210, 160, 3), dtype=np.uint8) if rgb else None,
         meta={"player": "test", "seed_used": seed},
     )
+
+
+def assert_same_episode(a: Episode, b: Episode) -> None:
+    for name in ("observations", "actions", "rewards", "terminations", "truncations", "lives"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.dtype == y.dtype and np.array_equal(x, y), name
+    if a.rgb is None or b.rgb is None:
+        assert a.rgb is None and b.rgb is None
+    else:
+        assert np.array_equal(a.rgb, b.rgb)
+    for name in ("seed", "source", "end_reason", "start_time", "duration_s", "speed", "meta"):
+        assert getattr(a, name) == getattr(b, name), name
+
+
+def written_episode(i: int, mode: str) -> Episode:
+    """Episode i as the killed writing children of test_format.py ("mid-episode", "big-write",
+    "loop") and bench_kill_writes.py (the loop) write it."""
+    if mode == "mid-episode":
+        return synthetic_episode(30 + i, seed=i)
+    if mode == "big-write":
+        return synthetic_episode(30, seed=0)
+    return synthetic_episode(5 + (i * 7) % 60, seed=i)
+
+
+def check_survivors(path: Path, mode: str, durable: int) -> int:
+    """Every episode the writer reported written reads back intact and validates."""
+    with DemoFile(path) as demos:
+        n = len(demos)
+        assert n >= durable, f"{durable} episodes reported written, {n} in the file"
+        assert [e.name for e in demos.episodes] == [f"episode_{i}" for i in range(n)]
+        for i in range(n):
+            assert_same_episode(demos.load(i), written_episode(i, mode))
+    report = validate(path, frames=True)
+    assert report.ok, [str(p) for p in report.problems]
+    return n
 
 
 def write_synthetic(path: Path, episodes: list[Episode], settings: EnvSettings = SETTINGS) -> Path:

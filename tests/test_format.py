@@ -17,10 +17,16 @@ import h5py
 import numpy as np
 import pytest
 from conftest import REPO
-from synthetic import SETTINGS, synthetic_episode, write_synthetic
+from synthetic import (
+    SETTINGS,
+    assert_same_episode,
+    check_survivors,
+    synthetic_episode,
+    write_synthetic,
+)
 
 from datasets.env import EnvSettings
-from datasets.format import FORMAT, STEP_FIELDS, Episode
+from datasets.format import FORMAT, STEP_FIELDS
 from datasets.reader import DemoFile, DemoFileError
 from datasets.validate import validate
 from datasets.writer import DemoWriter, SettingsMismatchError
@@ -28,18 +34,6 @@ from datasets.writer import DemoWriter, SettingsMismatchError
 
 def digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def assert_same_episode(a: Episode, b: Episode) -> None:
-    for name in ("observations", "actions", "rewards", "terminations", "truncations", "lives"):
-        x, y = getattr(a, name), getattr(b, name)
-        assert x.dtype == y.dtype and np.array_equal(x, y), name
-    if a.rgb is None or b.rgb is None:
-        assert a.rgb is None and b.rgb is None
-    else:
-        assert np.array_equal(a.rgb, b.rgb)
-    for name in ("seed", "source", "end_reason", "start_time", "duration_s", "speed", "meta"):
-        assert getattr(a, name) == getattr(b, name), name
 
 
 def ale_rom(game: str) -> bytes:
@@ -187,14 +181,6 @@ else:  # "loop": write episodes back to back until killed
 """
 
 
-def expected(i: int, mode: str) -> Episode:
-    if mode == "mid-episode":
-        return synthetic_episode(30 + i, seed=i)
-    if mode == "big-write":
-        return synthetic_episode(30, seed=0)
-    return synthetic_episode(5 + (i * 7) % 60, seed=i)
-
-
 def run_and_kill(path: Path, mode: str, wait_for: str | None, delay: float) -> list[str]:
     """Start the child, wait for line `wait_for` (or the first line), sleep, SIGKILL it."""
     proc = subprocess.Popen(
@@ -222,19 +208,6 @@ def run_and_kill(path: Path, mode: str, wait_for: str | None, delay: float) -> l
         proc.stdout.close()
     assert proc.returncode == -signal.SIGKILL
     return lines
-
-
-def check_survivors(path: Path, mode: str, durable: int) -> int:
-    """Every episode the writer reported written reads back intact and validates."""
-    with DemoFile(path) as demos:
-        n = len(demos)
-        assert n >= durable, f"{durable} episodes reported written, {n} in the file"
-        assert [e.name for e in demos.episodes] == [f"episode_{i}" for i in range(n)]
-        for i in range(n):
-            assert_same_episode(demos.load(i), expected(i, mode))
-    report = validate(path, frames=True)
-    assert report.ok, [str(p) for p in report.problems]
-    return n
 
 
 def test_sigkill_mid_episode_keeps_earlier_episodes(tmp_path: Path) -> None:

@@ -6,10 +6,8 @@ n-step state can be traced back to (episode, step) and compared with a direct co
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -467,10 +465,8 @@ def test_bad_input_raises_one_clear_error() -> None:
 
 
 def test_benchmark_script_runs_small(capsys: pytest.CaptureFixture[str]) -> None:
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_replay.py"
-    spec = importlib.util.spec_from_file_location("bench_replay", path)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    from benchmarks import bench_replay as bench
+
     argv = ["--capacity", "400", "--iters", "5", "--warmup", "1", "--episode-length", "50"]
     argv += ["--backend", BACKEND]
     assert bench.main(argv) == 0

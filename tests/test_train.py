@@ -388,12 +388,8 @@ def test_device_choice():
 
 
 def test_checkpoint_benchmark_runs_and_tensors_are_the_size_of_the_buffer(capsys):
-    import importlib.util
+    from benchmarks import bench_checkpoint as bench
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_checkpoint.py"
-    spec = importlib.util.spec_from_file_location("bench_checkpoint", path)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
     assert bench.main(["--transitions", "3000"]) == 0
     out = capsys.readouterr().out
     ratios = [float(line.split(" | ")[3]) for line in out.splitlines() if "| tensors" in line]
