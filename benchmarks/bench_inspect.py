@@ -2,7 +2,7 @@
 `dqfd inspect --quick` (no frames read) and as plain `dqfd inspect` (every chunk read and its
 checksum verified), against the baseline of loading every episode into memory.
 
-    .venv/bin/python benchmarks/bench_inspect.py --episodes 100 --steps 2500
+    .venv/bin/python -m benchmarks.bench_inspect --episodes 100 --steps 2500
 
 `--small N` times many small episodes instead: N one-step episodes, `dqfd inspect --quick`
 (the whole command, tables printed) and its validate + summarize, in this tree and, with
@@ -10,7 +10,7 @@ checksum verified), against the baseline of loading every episode into memory.
 that one, alternating, in the same run; CPU seconds (user + system) are the figure, as they
 move less than wall time with the load of a shared machine.
 
-    .venv/bin/python benchmarks/bench_inspect.py --small 5000 --baseline /tmp/before
+    .venv/bin/python -m benchmarks.bench_inspect --small 5000 --baseline /tmp/before
 """
 
 from __future__ import annotations
@@ -23,8 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks.machine import describe  # noqa: E402
+from benchmarks.machine import describe
 
 REPO = Path(__file__).resolve().parents[1]
 
