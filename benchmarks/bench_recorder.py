@@ -1,6 +1,6 @@
 """Benchmark the recorder: per-frame work of the game loop, and bytes on disk per agent step.
 
-    .venv/bin/python benchmarks/bench_recorder.py [--steps 2000] [--zoom 4] [--seconds 6]
+    .venv/bin/python -m benchmarks.bench_recorder [--steps 2000] [--zoom 4] [--seconds 6]
 
 Runs the real keyboard recorder (recorder.play.KeyboardRecorder) without its frame-rate cap,
 pressing random keys every step, and times every emulator frame from the end of the previous
@@ -29,7 +29,6 @@ from pathlib import Path
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 import pygame  # noqa: E402
@@ -45,6 +44,7 @@ from recorder.headless import random_policy  # noqa: E402
 from recorder.play import KeyboardRecorder  # noqa: E402
 from recorder.scripted import make_scripted  # noqa: E402
 
+REPO = Path(__file__).resolve().parents[1]
 FRAME_60HZ_MS = 1000 / 60
 BAR_MS = 8.0
 GAME_KEYS = [pygame.K_LEFT, pygame.K_RIGHT, pygame.K_UP, pygame.K_DOWN, pygame.K_SPACE]
@@ -265,8 +265,7 @@ def realtime_rows(game: str, seconds: float, delay_ms: float = 0.0) -> list[str]
 def x11_rows(game: str, seconds: float) -> tuple[list[str], str]:
     """(rows, where): `realtime_rows` under SDL's x11 driver in a child process, on a fresh
     Xvfb when one is installed, else on $DISPLAY; no rows (and why) without an X server."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from xserver import XServer  # the tests' Xvfb helper
+    from tests.xserver import XServer  # the tests' Xvfb helper
 
     server = None
     with tempfile.TemporaryDirectory() as d:
@@ -284,9 +283,11 @@ def x11_rows(game: str, seconds: float) -> tuple[list[str], str]:
             env = {**env, "SDL_VIDEODRIVER": "x11"}
             rows = []
             for delay in (0, SLOW_DISPLAY_MS):
-                cmd = [sys.executable, __file__, "--realtime-only", "--game", game,
-                       "--seconds", str(seconds), "--draw-delay-ms", str(delay)]  # fmt: skip
-                out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+                cmd = [sys.executable, "-m", "benchmarks.bench_recorder", "--realtime-only",
+                       "--game", game, "--seconds", str(seconds),
+                       "--draw-delay-ms", str(delay)]  # fmt: skip
+                out = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True,
+                                     timeout=600)  # fmt: skip
                 if out.returncode != 0:
                     return [], f"the x11 run failed on {where}: {out.stderr.strip()[-300:]}"
                 rows += [x for x in out.stdout.splitlines() if x.startswith("|")]
