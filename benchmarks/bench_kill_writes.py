@@ -23,7 +23,7 @@ from tests.synthetic import check_survivors
 
 REPO = Path(__file__).resolve().parents[1]
 
-# run as `python -c CHILD` in REPO, which puts REPO on sys.path for `tests.synthetic`
+# run as `python -c CHILD` with cwd=REPO, so `tests.synthetic` imports from the repository root
 CHILD = r"""
 import sys
 import h5py
