@@ -54,7 +54,7 @@ misjudged); the person presses it, holds keys for at least a tap, and looks away
   set the score (each game's noise scale, the lapse rate, the reaction time within the band
   above) were tuned against those; the holds are the measured human values.
 
-Measured (`python benchmarks/human_scores.py`, 12 games, seeds 0-11, recorder seed 0):
+Measured (`python -m benchmarks.human_scores`, 12 games, seeds 0-11, recorder seed 0):
 
     game      skill    games  mean   worst  best   human tester
     breakout  average  12     23.4   4      44     31.8
