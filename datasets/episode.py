@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from datasets.env import EnvSettings, make_env
-from datasets.format import PLAYER_END_REASONS, Episode, now_iso
+from datasets.format import GOAL_TERMINATIONS, PLAYER_END_REASONS, Episode, now_iso
 
 # A policy maps (observation, info) to an action id.
 Policy = Callable[[np.ndarray, dict[str, Any]], int]
@@ -90,9 +90,11 @@ class EpisodeBuilder:
         )
 
 
-def end_reason_of(terminated: bool, truncated: bool) -> str:
-    """How an episode that the environment ended, ended."""
-    return "game_over" if terminated else "time_limit"
+def end_reason_of(terminated: bool, truncated: bool, game: str = "") -> str:
+    """The end reason of an episode the environment ended (`game`: its settings' game)."""
+    if terminated:
+        return "goal_reached" if game in GOAL_TERMINATIONS else "game_over"
+    return "time_limit"
 
 
 def rollout(
@@ -117,6 +119,6 @@ def rollout(
         obs, reward, terminated, truncated, info = env.step(action)
         ep.add(action, reward, obs, terminated, truncated, info.get("lives", 0), info.get("rgb"))
         if terminated or truncated:
-            return ep.finish(end_reason_of(terminated, truncated))
+            return ep.finish(end_reason_of(terminated, truncated, settings.game))
         if max_steps is not None and len(ep) >= max_steps:
             return ep.finish("player")

@@ -30,10 +30,14 @@ ATARI_OBS_DTYPE = np.dtype(np.uint8)
 VECTOR_OBS_DTYPE = np.dtype(np.float32)
 RGB_DTYPE = np.dtype(np.uint8)
 
-# "player": the player or a step cap stopped it (importers, and recordings before the two
-# below); "player_save": Enter in the recorder; "player_quit": Esc or closing its window.
-END_REASONS = ("game_over", "time_limit", "player", "player_save", "player_quit")
-PLAYER_END_REASONS = END_REASONS[2:]
+# "goal_reached": the game ended in success (GOAL_TERMINATIONS); "game_over": it ended any
+# other way; "player": the player or a step cap stopped it (importers, and recordings before
+# the two below); "player_save": Enter in the recorder; "player_quit": Esc or closing its window.
+END_REASONS = ("game_over", "goal_reached", "time_limit", "player", "player_save", "player_quit")
+PLAYER_END_REASONS = END_REASONS[3:]
+# environments whose only termination is success (MountainCar: the car at the flag; Acrobot:
+# the tip above the line); their terminated episodes end as goal_reached
+GOAL_TERMINATIONS = frozenset({"MountainCar-v0", "MountainCarContinuous-v0", "Acrobot-v1"})
 SEED_RANGE = (-1, 2**63 - 1)  # an episode's reset seed, stored as int64; -1: unknown (imports)
 SOURCE_PREFIXES = ("human-keyboard", "policy:", "import:")
 

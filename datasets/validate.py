@@ -575,8 +575,8 @@ class _Checker:
             if not (term[-1] or trunc[-1]):
                 self.add(name, "terminations", "the last step is neither terminated nor truncated")
             reason = str(_attr(self.ep_attrs.get("end_reason", "")))
-            if reason == "game_over" and not term[-1]:
-                self.add(name, "end_reason", "game_over, but the last step is not terminated")
+            if reason in ("game_over", "goal_reached") and not term[-1]:
+                self.add(name, "end_reason", f"{reason}, but the last step is not terminated")
             if reason == "time_limit" and not trunc[-1]:
                 self.add(name, "end_reason", "time_limit, but the last step is not truncated")
         if "lives" in cols and (cols["lives"] < 0).any():

@@ -547,7 +547,7 @@ class KeyboardRecorder:
             if self._lives is not None:
                 self._lives = int(info.get("lives", 0))
             if terminated or truncated:
-                reason = end_reason_of(terminated, truncated)
+                reason = end_reason_of(terminated, truncated, self.settings.game)
                 self._save(builder.finish(reason, **self._finish_args(start_speed)))
                 return
 

@@ -78,7 +78,7 @@ def test_headless_random_gym_episodes_store_vectors_and_append(tmp_path):
         ep = demos.load(0)
         assert ep.observations.dtype == np.float32 and ep.observations.shape == (201, 2)
         assert demos.episodes[0].end_reason == "time_limit"  # random never reaches the flag
-        assert demos.episodes[2].length < 200 and demos.episodes[2].end_reason == "game_over"
+        assert demos.episodes[2].length < 200 and demos.episodes[2].end_reason == "goal_reached"
     assert all(r.ok for r in replay_check(out))
 
 
@@ -257,3 +257,14 @@ def test_bundled_sample_is_what_its_readme_says():
     for seed, length, score, end in rows:
         assert f"| {seed} | {length} | {score:.0f} | {end}" in readme
     assert replay_check(SAMPLE, episodes=[0])[0].ok
+
+
+def test_end_reasons_say_whether_the_game_was_won_or_over():
+    from datasets.episode import end_reason_of
+
+    assert end_reason_of(True, False, "MountainCar-v0") == "goal_reached"  # at the flag
+    assert end_reason_of(True, False, "Acrobot-v1") == "goal_reached"
+    assert end_reason_of(True, False, "CartPole-v1") == "game_over"  # the pole fell
+    assert end_reason_of(True, False, "Breakout") == "game_over"
+    assert end_reason_of(False, True, "MountainCar-v0") == "time_limit"
+    assert end_reason_of(True, True, "MountainCar-v0") == "goal_reached"  # both: it got there

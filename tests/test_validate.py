@@ -110,6 +110,11 @@ CASES = {
         ("episode_0", "end_reason"),
         "game_over",
     ),
+    "goal reached not terminated": (
+        lambda f: f["episode_1"].attrs.__setitem__("end_reason", "goal_reached"),
+        ("episode_1", "end_reason"),
+        "goal_reached, but the last step is not terminated",
+    ),
     "score attribute": (
         lambda f: f["episode_0"].attrs.__setitem__("score", 6.0),
         ("episode_0", "score"),

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from datasets.env import EnvSettings, make_env, settings_for
+from datasets.episode import end_reason_of
 from datasets.format import Episode
 from datasets.importers.common import (
     FLOAT32_MAX,
@@ -339,13 +340,15 @@ def read_minari(
                 raise ImportFormatError(
                     f"{where}: cannot be read (truncated or damaged?): {str(e).splitlines()[0]}"
                 ) from None
-            yield _episode_from(dataset_id, where, int(i), attrs, data, want_obs.dtype)
+            yield _episode_from(dataset_id, where, int(i), attrs, data, want_obs.dtype,
+                                settings.game)  # fmt: skip
 
     return settings, episodes()
 
 
 def _episode_from(
-    dataset_id: str, dataset: str, i: int, attrs: dict[str, Any], data: Any, obs_dtype: np.dtype
+    dataset_id: str, dataset: str, i: int, attrs: dict[str, Any], data: Any, obs_dtype: np.dtype,
+    game: str,
 ) -> Episode:
     """One Minari episode as dqfd's; `dataset` names the dataset and its file in errors."""
     where = f"{dataset} episode {i}"
@@ -373,9 +376,8 @@ def _episode_from(
     truncations = np.asarray(data.truncations, bool)
     end_reason = str(attrs.get("dqfd_end_reason", ""))
     if not end_reason:
-        end_reason = (
-            "game_over" if terminations[-1] else "time_limit" if truncations[-1] else "player"
-        )
+        ended = terminations[-1] or truncations[-1]
+        end_reason = end_reason_of(terminations[-1], truncations[-1], game) if ended else "player"
     if not (terminations[-1] or truncations[-1]):
         truncations = truncations.copy()
         truncations[-1] = True  # the dataset stopped mid-game: the player's end, as dqfd marks it
