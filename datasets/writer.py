@@ -86,17 +86,25 @@ class DemoWriter:
                 self.next_index = existing.next_index
                 self.version = existing.version
         else:
-            with guarded_h5(self.path, "w") as f:
-                f.attrs["format"] = FORMAT
-                f.attrs["format_version"] = version
-                f.attrs["settings"] = settings_json(settings, version)
-                f.attrs["created"] = now_iso()
-                for key, value in tool_versions(settings).items():
-                    f.attrs[key] = value
-                if has_digests(version):
-                    f.attrs[ATTRS_DIGEST] = attrs_digest(f.attrs)
+            try:
+                self._create(settings, version)
+            except BaseException:  # a full disk: no half-made file that later opens fail on
+                self.path.unlink(missing_ok=True)
+                raise
             self.next_index = 0
             self.version = version
+
+    def _create(self, settings: EnvSettings, version: int) -> None:
+        """A new file holding only the root attributes."""
+        with guarded_h5(self.path, "w") as f:
+            f.attrs["format"] = FORMAT
+            f.attrs["format_version"] = version
+            f.attrs["settings"] = settings_json(settings, version)
+            f.attrs["created"] = now_iso()
+            for key, value in tool_versions(settings).items():
+                f.attrs[key] = value
+            if has_digests(version):
+                f.attrs[ATTRS_DIGEST] = attrs_digest(f.attrs)
 
     def write(self, episode: Episode) -> int:
         """Write one finished episode as a new group; returns its index."""

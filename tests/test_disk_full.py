@@ -108,6 +108,10 @@ def test_a_new_file_on_a_full_disk_is_named(tmp_path, monkeypatch):
     monkeypatch.setattr(GuardedFile, "_write_at", no_space)
     with pytest.raises(DiskFullError, match=f"^No space left on device: {tmp_path / 'n.h5'}$"):
         DemoWriter(tmp_path / "n.h5", SETTINGS)
+    assert not (tmp_path / "n.h5").exists()  # no half-made file left to fail the next open
+    monkeypatch.undo()
+    with DemoWriter(tmp_path / "n.h5", SETTINGS) as w:  # room again: a new file as usual
+        assert w.write(synthetic_episode(3)) == 0
 
 
 def test_the_recorders_writer_thread_stops_cleanly_on_a_full_disk(tmp_path, monkeypatch):
