@@ -649,31 +649,6 @@ def _warn_versions(path: str | None) -> None:
         click.echo(f"Warning: {line}", err=True)
 
 
-def _resume_conflicts(
-    meta: dict[str, Any], preset: str | None, demos: str | None, overrides: dict[str, Any]
-) -> list[str]:
-    from pathlib import Path
-
-    out = []
-    if preset is not None and preset != meta.get("preset"):
-        out.append(f"--preset {preset} differs from the run's preset {meta.get('preset')}")
-    saved_demos = meta.get("demos")
-    if demos is not None and (saved_demos is None or Path(demos).resolve() != Path(saved_demos)):
-        out.append(f"--demos {demos} differs from the run's demo file {saved_demos}")
-    from dqfd.train import RESUME_CHANGES
-
-    for name, value in overrides.items():
-        if name == "precision" and value != meta["config"].get("precision", "fp32"):
-            out.append(
-                f"--precision {value}: this run trains in {meta['config'].get('precision')} "
-                "and resumes only in the precision it started with (leave --precision out)"
-            )
-        elif name not in RESUME_CHANGES and meta["config"].get(name) != value:
-            flag = "--" + name.replace("_", "-")
-            out.append(f"{flag} {value} differs from the run's {name}={meta['config'].get(name)}")
-    return out
-
-
 @main.command()
 @click.option("--demos", type=click.Path(dir_okay=False), help="Demo file (HDF5) to learn from.")
 @click.option(
@@ -750,36 +725,20 @@ def train(
     if resume_dir is not None:
         from pathlib import Path
 
-        from dqfd.runlog import RunDir
-        from dqfd.train import RESUME_CHANGES, read_run_config, resume
+        from dqfd.train import check_resume, resume
 
         if out is not None and Path(out).resolve() != Path(resume_dir).resolve():
             raise click.ClickException(f"--out {out} and --resume {resume_dir} name different runs")
-        run_dir = RunDir(resume_dir, resume=True)  # refused here if another process trains in it
-        try:
-            meta = read_run_config(run_dir)
-        finally:
-            run_dir.unlock()
-        if overrides.get("precision") == "auto":
-            from datasets.env import EnvSettings
-            from dqfd.precision import resolve_precision
-
-            frames = EnvSettings.from_json(meta["settings"]).kind == "atari"
-            overrides["precision"] = resolve_precision("auto", dev, frames)[0]
-        conflicts = _resume_conflicts(meta, preset, demos, overrides)
-        if conflicts:
-            raise click.ClickException(f"--resume {resume_dir}: {conflicts[0]}")
-        changes = {k: v for k, v in overrides.items() if k in RESUME_CHANGES}
+        meta = check_resume(resume_dir, dev, preset, demos, overrides)  # the refusals first
         _warn_versions(meta.get("demos") if meta["config"].get("use_demos", True) else None)
-        result = resume(resume_dir, device=dev, progress=not quiet, changes=changes)
+        result = resume(resume_dir, device=dev, progress=not quiet, preset=preset, demos=demos,
+                        options=overrides)  # fmt: skip
     else:
         from dqfd.config import preset as make_preset
         from dqfd.train import train as run_training
 
         name = preset or "dqfd"
         cfg = make_preset(name, **overrides)
-        if cfg.needs_demos and demos is None:
-            raise click.ClickException(f"preset {name} needs demos: give --demos FILE")
         out = out or f"runs/{name}-{cfg.seed}"
         _warn_versions(demos if cfg.use_demos else None)
         result = run_training(cfg, out, demos, device=dev, preset=name, progress=not quiet)

@@ -622,9 +622,9 @@ def _train(
     progress: bool,
     hook: Callable[[Trainer], None] | None,
 ) -> TrainResult:
+    if cfg.needs_demos and demos is None:  # before the run directory is made
+        raise ValueError(f"preset {preset} needs demos: give --demos FILE")
     run = RunDir(out, resume=False)
-    if cfg.needs_demos and demos is None:
-        raise ValueError(f"preset {preset!r} needs demos: give --demos FILE")
     if demos is not None:
         settings, episodes = load_demos(demos)
         if cfg.game and resolve_game(cfg.game)[1] != settings.game:
@@ -656,16 +656,88 @@ def _train(
         run.unlock()
 
 
+def resume_conflicts(
+    meta: dict[str, Any],
+    device: str | torch.device,
+    preset: str | None = None,
+    demos: str | os.PathLike | None = None,
+    options: dict[str, Any] | None = None,
+) -> list[str]:
+    """What a resume of the run whose config.json is `meta` refuses in the caller's `preset`,
+    `demos` and config `options`, one line each in the words of the CLI's flags: a field
+    outside RESUME_CHANGES must keep the run's value, and precision `auto` must resolve on
+    `device` to the precision the run started with."""
+    out = []
+    if preset is not None and preset != meta.get("preset"):
+        out.append(f"--preset {preset} differs from the run's preset {meta.get('preset')}")
+    saved_demos = meta.get("demos")
+    if demos is not None and (saved_demos is None or Path(demos).resolve() != Path(saved_demos)):
+        out.append(f"--demos {demos} differs from the run's demo file {saved_demos}")
+    saved = meta["config"]
+    for name, value in (options or {}).items():
+        if name == "precision":
+            if value == "auto":  # what `auto` picks here, against what the run picked
+                frames = EnvSettings.from_json(meta["settings"]).kind == "atari"
+                value = resolve_precision("auto", torch.device(device), frames)[0]
+            if value != saved.get("precision", "fp32"):
+                out.append(
+                    f"--precision {value}: this run trains in {saved.get('precision')} "
+                    "and resumes only in the precision it started with (leave --precision out)"
+                )
+        elif name not in RESUME_CHANGES and saved.get(name) != value:
+            flag = "--" + name.replace("_", "-")
+            out.append(f"{flag} {value} differs from the run's {name}={saved.get(name)}")
+    return out
+
+
+def _refuse_conflicts(
+    out: str | os.PathLike,
+    meta: dict[str, Any],
+    device: str | torch.device,
+    preset: str | None,
+    demos: str | os.PathLike | None,
+    options: dict[str, Any] | None,
+) -> None:
+    conflicts = resume_conflicts(meta, device, preset, demos, options)
+    if conflicts:
+        raise ValueError(f"--resume {out}: {conflicts[0]}")
+
+
+def check_resume(
+    out: str | os.PathLike,
+    device: str | torch.device = "cpu",
+    preset: str | None = None,
+    demos: str | os.PathLike | None = None,
+    options: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The config.json of the run in `out` when `resume` with these arguments would start it;
+    else the ValueError `resume` would raise (see `resume_conflicts`). Writes nothing."""
+    run = RunDir(out, resume=True)  # refused here if another process trains in it
+    try:
+        meta = read_run_config(run)
+    finally:
+        run.unlock()
+    _refuse_conflicts(out, meta, device, preset, demos, options)
+    return meta
+
+
 def resume(
     out: str | os.PathLike,
     device: str | torch.device = "cpu",
     progress: bool = True,
     hook: Callable[[Trainer], None] | None = None,
     changes: dict[str, Any] | None = None,
+    *,
+    preset: str | None = None,
+    demos: str | os.PathLike | None = None,
+    options: dict[str, Any] | None = None,
 ) -> TrainResult:
     """Continue the run in `out` from its checkpoint.
 
     `changes` may set the fields in RESUME_CHANGES, e.g. a larger `steps` to train longer.
+    `preset`, `demos` and `options` (config fields, as `dqfd train` flags give them) are what
+    the caller expects of the run: those in RESUME_CHANGES are changes, anything else that
+    differs from the run is a ValueError (`resume_conflicts`), before anything is written.
     """
     changes = dict(changes or {})
     bad = sorted(set(changes) - set(RESUME_CHANGES))
@@ -673,10 +745,14 @@ def resume(
         raise ValueError(
             f"a resumed run can change only {', '.join(RESUME_CHANGES)}, not {', '.join(bad)}"
         )
+    options = dict(options or {})
+    changes = {**{k: v for k, v in options.items() if k in RESUME_CHANGES}, **changes}
     run = RunDir(out, resume=True)  # holds the run's lock from here
     try:
         with disk_full_named(run.path):
-            return _resume(run, device, progress, hook, changes)
+            meta = read_run_config(run)
+            _refuse_conflicts(out, meta, device, preset, demos, options)
+            return _resume(run, meta, device, progress, hook, changes)
     finally:
         run.unlock()  # (the run released it already when it ran)
 
@@ -733,12 +809,12 @@ def check_space(run: RunDir) -> None:
 
 def _resume(
     run: RunDir,
+    meta: dict[str, Any],
     device: str | torch.device,
     progress: bool,
     hook: Callable[[Trainer], None] | None,
     changes: dict[str, Any],
 ) -> TrainResult:
-    meta = read_run_config(run)
     check_logs(run)  # before anything is written
     saved = Config.from_dict(meta["config"])
     settings = EnvSettings.from_json(meta["settings"])
