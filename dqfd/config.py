@@ -247,8 +247,13 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
-def preset(name: str, **overrides: Any) -> Config:
-    """The config of preset `name` with `overrides` on top; ValueError names the presets."""
+def preset(name: str, budget: dict[str, Any] | None = None, **overrides: Any) -> Config:
+    """The config of preset `name`; ValueError names the presets.
+
+    The one precedence rule, lowest first: the DQfD defaults, then `budget` (what every preset
+    of a comparison gets alike, e.g. a testbed's steps and pretrain_updates), then what defines
+    the preset (PDD DQN keeps pretrain_updates=0 and imitation steps=0 under any budget), then
+    `overrides` (what the caller asks for this one run: `dqfd train`'s flags)."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
-    return Config().replace(**{**PRESETS[name], **overrides})
+    return Config().replace(**{**(budget or {}), **PRESETS[name], **overrides})

@@ -25,16 +25,11 @@ class RunInterrupted(Exception):
 
 
 def job_config(spec: dict[str, Any]) -> Any:
-    """The run's `Config`: the testbed's budget, then what defines the preset, then the seed."""
-    from dqfd.config import PRESETS, Config
+    """The run's `Config`: the testbed's overrides are the budget every preset gets alike, under
+    what defines the preset (`dqfd.config.preset`'s rule), and the seed on top."""
+    from dqfd.config import preset
 
-    name = spec["preset"]
-    if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
-    # what defines a preset wins (PDD DQN keeps pretrain_updates=0, imitation steps=0)
-    cfg = Config().replace(
-        **{**spec.get("overrides", {}), **PRESETS[name], "seed": int(spec["seed"])}
-    )
+    cfg = preset(spec["preset"], budget=spec.get("overrides", {}), seed=int(spec["seed"]))
     if not cfg.use_demos:  # PDD DQN: the environment is named, no demo file is read
         cfg = cfg.replace(game=spec["game"])
     return cfg
@@ -83,7 +78,9 @@ def run_job(out: Path, spec: dict[str, Any], resume: bool = False) -> dict[str, 
     device = spec.get("device", "cpu")
     t0 = time.monotonic()
     if resume and RunFiles(out).checkpoint_path.exists() and holds_run_of(out, spec):
-        result = resume_run(out, device=device, progress=False)
+        # the trainer's resume rules apply here as in `dqfd train --resume` (the config is
+        # the spec's already: holds_run_of)
+        result = resume_run(out, device=device, progress=False, preset=spec["preset"])
     else:
         demos = spec["demos"] if cfg.use_demos else None
         result = train(cfg, out, demos=demos, device=device, preset=spec["preset"],
