@@ -94,7 +94,7 @@ def parts(precision: str, n: int) -> dict[str, float]:
     for _ in range(n * 10):
         env_step()
     env_ms = (time.perf_counter() - t0) / (n * 10) * 1e3  # mean: resets included
-    cfg = Config().replace(precision=precision)
+    cfg = Config().replace(precision=resolve_precision(precision, torch.device("cpu"))[0])
     rb = PrioritizedReplay(CAPACITY, (84, 84), np.dtype(np.uint8), 4, cfg.n_step, cfg.gamma,
                            cfg.alpha, cfg.eps_demo, cfg.eps_agent, seed=0)  # fmt: skip
     rb.add_demos(episodes, reward_fn=log_reward)

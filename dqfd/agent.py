@@ -11,7 +11,7 @@ import torch
 from dqfd.config import Config
 from dqfd.loss import LossInputs, LossOutput, dqfd_loss, l2_penalty
 from dqfd.network import build_network, prepare_input
-from dqfd.precision import ComputeCopy, resolve_precision
+from dqfd.precision import DTYPES, ComputeCopy
 
 
 class FrameStack:
@@ -60,7 +60,8 @@ class Agent:
     `batch` is a `dqfd.replay.Batch` (numpy arrays). The target network is a hard copy of
     the online one, refreshed every `cfg.target_update` updates.
 
-    Precision (`cfg.precision`; `auto` is resolved by `dqfd.precision.resolve_precision`):
+    Precision (`cfg.precision`, fp32 or bf16: the caller resolves `auto` with
+    `dqfd.precision.resolve_precision`, as `dqfd.train.train` does once for a run):
     `online` and `target` always hold float32 master weights, which Adam (moments included)
     updates and checkpoints save. In bf16 the forward and backward passes run on bfloat16
     compute copies of them (`work`, `work_target`, see `dqfd.precision.ComputeCopy`): frames go
@@ -85,10 +86,13 @@ class Agent:
         self.n_actions = int(n_actions)
         self.state_shape = tuple(state_shape)
         self.frames = len(self.state_shape) == 3
-        self.precision, self.precision_reason = resolve_precision(
-            cfg.precision, self.device, self.frames
-        )
-        self.dtype = torch.bfloat16 if self.precision == "bf16" else torch.float32
+        if cfg.precision not in DTYPES:
+            raise ValueError(
+                f"Agent computes in a resolved precision ({', '.join(DTYPES)}), not "
+                f"{cfg.precision!r}: resolve it first (dqfd.precision.resolve_precision)"
+            )
+        self.precision = cfg.precision
+        self.dtype = DTYPES[self.precision]
         torch.manual_seed(cfg.seed)
         self.online = build_network(
             self.state_shape, self.n_actions, cfg.dueling, cfg.mlp_hidden, cfg.mlp_layers,

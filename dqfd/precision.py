@@ -19,9 +19,10 @@ import copy
 import torch
 from torch import nn
 
+from dqfd.config import PRECISIONS
 from dqfd.network import AtariQNetwork, OutputLinear
 
-PRECISION_CHOICES = ("auto", "fp32", "bf16")
+# what `auto` resolves to: the precisions a learner computes in, and their dtypes
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
 
 
@@ -46,8 +47,8 @@ def resolve_precision(name: str, device: torch.device, frames: bool = True) -> t
     network of frame observations where `device` has bf16 matrix support, else fp32; the small
     MLP of vector observations stays fp32 (on the CPU bf16 makes its update about 1.3x slower:
     its time goes to per-layer overheads, not to matrix products)."""
-    if name not in PRECISION_CHOICES:
-        raise ValueError(f"unknown precision {name!r}; choose {', '.join(PRECISION_CHOICES)}")
+    if name not in PRECISIONS:
+        raise ValueError(f"unknown precision {name!r}; choose {', '.join(PRECISIONS)}")
     if name != "auto":
         return name, f"--precision {name}"
     device = torch.device(device)
