@@ -1,4 +1,6 @@
-"""Checkpoint and model files: written atomically and verified, read only when intact and finite.
+"""Checkpoint and model files: what they hold (`save_checkpoint`, `save_model` and their readers
+are the only code that spells their keys), written atomically and verified, read only when
+intact and finite.
 
 `torch.save` writes a zip archive that stores a CRC-32 of every entry (each tensor's bytes and
 the pickled rest), but `torch.load` never checks them: a file with a few flipped kilobytes
@@ -20,6 +22,11 @@ import numpy as np
 import torch
 
 from datasets.diskfull import disk_error
+from dqfd.config import Config
+
+CHECKPOINT_FORMAT = "dqfd-checkpoint"
+CHECKPOINT_VERSION = 1
+MODEL_FORMAT = "dqfd-model"
 
 
 class CheckpointError(ValueError):
@@ -150,3 +157,89 @@ def require_finite(state: Any, path: str | os.PathLike, what: str) -> None:
             f"{path}: {what} is not finite (NaN or infinity in {bad}); the run diverged before "
             "this checkpoint was written, so it cannot be continued from it"
         )
+
+
+# --- the payloads -------------------------------------------------------------------------------
+def save_checkpoint(
+    path: Path,
+    config: dict[str, Any],
+    settings: str,
+    agent: dict[str, Any],
+    replay: dict[str, Any],
+    trainer: dict[str, Any],
+    updates: int,
+) -> None:
+    """Write a training checkpoint (the run's config and settings JSON, the learner's, buffer's
+    and loop's state, torch's random state) to `path`; CheckpointError, `path` kept as it was,
+    when the learner's state is not finite (the run diverged by update `updates`)."""
+    data = {
+        "format": CHECKPOINT_FORMAT,
+        "version": CHECKPOINT_VERSION,
+        "config": config,
+        "settings": settings,
+        "agent": agent,
+        "replay": as_tensors(replay),
+        "trainer": trainer,
+        "torch_rng": torch.get_rng_state(),
+    }
+    bad = nonfinite(data["agent"])
+    if bad is not None:  # never replace a good checkpoint with a diverged state
+        raise CheckpointError(
+            f"training diverged by update {updates}: NaN or infinity in {bad}; "
+            f"{path} is left as it was"
+        )
+    atomic_save(data, path)
+
+
+def save_model(
+    path: Path,
+    config: dict[str, Any],
+    settings: str,
+    state_shape: tuple[int, ...],
+    n_actions: int,
+    online: dict[str, Any],
+    updates: int,
+    steps: int,
+) -> None:
+    """Write model.pt: the online network's weights with what rebuilds and places it."""
+    atomic_save(
+        {
+            "format": MODEL_FORMAT,
+            "config": config,
+            "settings": settings,
+            "state_shape": list(state_shape),
+            "n_actions": n_actions,
+            "online": online,
+            "updates": updates,
+            "steps": steps,
+        },
+        path,
+    )
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """A checkpoint written by `save_checkpoint`, verified against its checksums; ValueError
+    names what is wrong."""
+    return load_verified(path, (CHECKPOINT_FORMAT,), "checkpoint", "training checkpoint")
+
+
+def check_checkpoint(data: dict[str, Any], path: str | os.PathLike) -> None:
+    """CheckpointError naming `path` unless a checkpoint holds every part a resume reads."""
+    for key in ("config", "agent", "replay", "trainer"):
+        if not isinstance(data.get(key), dict):
+            what = "missing" if key not in data else "not a dict"
+            raise CheckpointError(f"{path}: not a complete training checkpoint ({key!r} {what})")
+    try:
+        Config.from_dict(data["config"])
+    except ValueError as e:
+        raise CheckpointError(f"{path}: {e}") from None
+
+
+def read_model(path: str | os.PathLike) -> dict[str, Any]:
+    """A model.pt or a checkpoint (either holds a network), verified against its checksums."""
+    return load_verified(path, (MODEL_FORMAT, CHECKPOINT_FORMAT), "model", "model or checkpoint")
+
+
+def model_weights(data: dict[str, Any]) -> Any:
+    """The online network's state dict of what `read_model` read (KeyError when it is cut)."""
+    return data["online"] if data["format"] == MODEL_FORMAT else data["agent"]["online"]

@@ -15,7 +15,7 @@ from datasets.env import EnvSettings, make_env
 from datasets.episode import Policy, rollout
 from datasets.media import check_video_path, write_frames
 from dqfd.agent import FrameStack
-from dqfd.checkpoint import load_verified, require_finite
+from dqfd.checkpoint import model_weights, read_model, require_finite
 from dqfd.config import Config
 from dqfd.network import build_network
 from dqfd.precision import ComputeCopy, resolve_precision
@@ -38,12 +38,11 @@ def load_network(
     weights, which takes uint8 frames)."""
     p = _model_file(path)
     # verified against its checksums, then mapped: of a checkpoint only the network is read
-    formats = ("dqfd-model", "dqfd-checkpoint")
-    data = load_verified(p, formats, "model", "model or checkpoint")
+    data = read_model(p)
     try:
         cfg = Config.from_dict(data["config"])
         settings = EnvSettings.from_json(data["settings"])
-        weights = data["online"] if data["format"] == "dqfd-model" else data["agent"]["online"]
+        weights = model_weights(data)
         if not isinstance(weights, dict):
             raise TypeError("the network's weights are not a state dict")
     except KeyError as e:  # a file written by something else, or cut down

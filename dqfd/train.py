@@ -37,11 +37,11 @@ from dqfd.agent import Agent, FrameStack, state_shape
 from dqfd.checkpoint import (
     CheckpointError,
     as_arrays,
-    as_tensors,
-    atomic_save,
-    load_verified,
-    nonfinite,
+    check_checkpoint,
+    read_checkpoint,
     require_finite,
+    save_checkpoint,
+    save_model,
 )
 from dqfd.config import Config
 from dqfd.loss import BATCH_TERMS, LOSS_TERMS
@@ -49,8 +49,6 @@ from dqfd.memory import check_batch_memory
 from dqfd.precision import resolve_precision
 from dqfd.runlog import ProgressDisplay, RunDir
 
-CHECKPOINT_FORMAT = "dqfd-checkpoint"
-CHECKPOINT_VERSION = 1
 LOSS_PARTS = LOSS_TERMS
 BATCH_PARTS = ("total", *BATCH_TERMS)  # summed over a log window, as tensors
 # Config fields a resume may change: they extend the schedule or change only speed and logging.
@@ -405,40 +403,18 @@ class Trainer:
         }
 
     def save_checkpoint(self) -> None:
-        data = {
-            "format": CHECKPOINT_FORMAT,
-            "version": CHECKPOINT_VERSION,
-            "config": self.cfg.to_dict(),
-            "settings": self.settings.to_json(),
-            "agent": self.agent.state_dict(),
-            "replay": as_tensors(self.replay.state_dict()),
-            "trainer": self.trainer_state(),
-            "torch_rng": torch.get_rng_state(),
-        }
-        bad = nonfinite(data["agent"])
-        if bad is not None:  # never replace a good checkpoint with a diverged state
-            raise CheckpointError(
-                f"training diverged by update {self.updates}: NaN or infinity in {bad}; "
-                f"{self.run.checkpoint_path} is left as it was"
-            )
-        atomic_save(data, self.run.checkpoint_path)
+        """Write checkpoint.pt, then model.pt (`dqfd.checkpoint` owns what they hold)."""
+        save_checkpoint(self.run.checkpoint_path, self.cfg.to_dict(), self.settings.to_json(),
+                        self.agent.state_dict(), self.replay.state_dict(), self.trainer_state(),
+                        self.updates)  # fmt: skip
         self.save_model()
         self.run.flush()
 
     def save_model(self) -> None:
-        atomic_save(
-            {
-                "format": "dqfd-model",
-                "config": self.cfg.to_dict(),
-                "settings": self.settings.to_json(),
-                "state_shape": list(self.agent.state_shape),
-                "n_actions": self.agent.n_actions,
-                "online": self.agent.online.state_dict(),
-                "updates": self.updates,
-                "steps": self.steps,
-            },
-            self.run.model_path,
-        )
+        """Write model.pt: the online network as it is now."""
+        save_model(self.run.model_path, self.cfg.to_dict(), self.settings.to_json(),
+                   self.agent.state_shape, self.agent.n_actions, self.agent.online.state_dict(),
+                   self.updates, self.steps)  # fmt: skip
 
     def load_checkpoint(self, data: dict[str, Any]) -> None:
         self.agent.load_state_dict(data["agent"])
@@ -456,24 +432,6 @@ class Trainer:
         self.last_eval = t.get("last_eval")
         torch.set_rng_state(data["torch_rng"])
         self.replay_running_episode()
-
-
-def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """A checkpoint written by `Trainer.save_checkpoint`, verified against its checksums;
-    ValueError names what is wrong."""
-    return load_verified(path, (CHECKPOINT_FORMAT,), "checkpoint", "training checkpoint")
-
-
-def check_checkpoint(data: dict[str, Any], path: str | os.PathLike) -> None:
-    """CheckpointError naming `path` unless a checkpoint holds every part a resume reads."""
-    for key in ("config", "agent", "replay", "trainer"):
-        if not isinstance(data.get(key), dict):
-            what = "missing" if key not in data else "not a dict"
-            raise CheckpointError(f"{path}: not a complete training checkpoint ({key!r} {what})")
-    try:
-        Config.from_dict(data["config"])
-    except ValueError as e:
-        raise CheckpointError(f"{path}: {e}") from None
 
 
 def _meta(cfg: Config, settings: EnvSettings, demos: str | None, preset: str) -> dict[str, Any]:
