@@ -749,9 +749,11 @@ def train(
         f"{state}: {result.updates} updates, {result.steps} steps{tail}; run in {result.run_dir}"
     )
     if result.interrupted:  # Ctrl-C: the checkpoint is written; exit as shells expect
+        from dqfd.runlog import RunFiles
+
         click.echo(
             f"interrupted: checkpoint of update {result.updates} saved in "
-            f"{result.run_dir / 'checkpoint.pt'}; continue with dqfd train --resume "
+            f"{RunFiles(result.run_dir).checkpoint_path}; continue with dqfd train --resume "
             f"{result.run_dir}",
             err=True,
         )

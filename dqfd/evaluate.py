@@ -19,12 +19,13 @@ from dqfd.checkpoint import model_weights, read_model, require_finite
 from dqfd.config import Config
 from dqfd.network import build_network
 from dqfd.precision import ComputeCopy, resolve_precision
+from dqfd.runlog import RunFiles
 
 
 def _model_file(path: str | os.PathLike) -> Path:
     p = Path(path)
     if p.is_dir():
-        p = p / "model.pt"
+        p = RunFiles(p).model_path
     if not p.exists():
         raise ValueError(f"{p}: no such model or checkpoint")
     return p
@@ -79,7 +80,7 @@ def _network_shape(
 
 def _check_run_config(path: Path, settings: EnvSettings) -> None:
     """A model inside a run directory must be for the game its config.json names."""
-    config = path.parent / "config.json"
+    config = RunFiles(path.parent).config_path
     if not config.exists():
         return
     try:

@@ -473,9 +473,9 @@ def read_run_config(run: RunDir) -> dict[str, Any]:
 
 # The columns of a run's CSV files that a resume or the curve parse, and how.
 LOG_COLUMNS = {
-    "metrics.csv": {"update": int, "step": int},
-    "episodes.csv": {"step": int, "return": float},
-    "evals.csv": {"position": int},
+    RunDir.METRICS: {"update": int, "step": int},
+    RunDir.EPISODES: {"step": int, "return": float},
+    RunDir.EVALS: {"position": int},
 }
 
 
