@@ -73,7 +73,7 @@ def test_compute_copy_casts_weights_folds_the_input_scale_and_unfolds_gradients(
     q32, q16 = master(x), cc.net(x)
     assert q16.dtype == torch.float32  # output layers in float32
     # bf16 keeps 8 significant bits: 3% of the outputs' range after five layers
-    scale = float(q32.abs().max())
+    scale = float(q32.detach().abs().max())
     torch.testing.assert_close(q16, q32, rtol=0.03, atol=0.03 * scale)
 
     # gradients: the copy's, exactly, in float32; the first layer's divided by 255
