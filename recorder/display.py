@@ -1,7 +1,9 @@
 """The recorder's pygame window: the game scaled to fit the screen, a HUD bar, text screens.
 
 `open_video()` starts pygame's video and refuses SDL's windowless fallbacks, so a missing
-display is one clear error instead of an invisible window. `fit_zoom` picks the largest zoom
+display is one clear error instead of an invisible window. Xlib's handlers are replaced: X
+protocol errors (the window destroyed from outside) are collected for the recorder to act on,
+and a lost connection to the X server calls `on_x_lost`'s callback before the exit Xlib forces. `fit_zoom` picks the largest zoom
 whose window fits the screen. The window can be resized; the game keeps its aspect ratio.
 
 Each game frame sends only what changed to the screen (`pygame.display.update(rects)`): the
@@ -17,6 +19,7 @@ import ctypes
 import os
 import sys
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -58,17 +61,49 @@ class NoDisplayError(RuntimeError):
 # X errors of this process (text of each), caught instead of Xlib's default handler, which
 # prints them and exits 1 (a window destroyed by another client: the episode played lost).
 X_ERRORS: list[str] = []
-_x_handler = None  # the ctypes callback Xlib holds: kept alive here
-_x_set_handler = None
+# Exit status after the connection to the X server is lost (an X I/O error).
+X_LOST_EXIT = 1
+# Called with the X display's name when the connection to the X server is lost; see on_x_lost.
+XLostCallback = Callable[[str], None]
+_x_lost: XLostCallback | None = None
+_x_handlers: tuple = ()  # the ctypes callbacks Xlib holds: kept alive here
+_x_install: Callable[[], None] | None = None
+
+
+def on_x_lost(callback: XLostCallback | None) -> None:
+    """Call `callback(display name)` when the connection to the X server is lost (the server
+    ended, an ssh -X tunnel dropped), then exit with X_LOST_EXIT: Xlib's I/O error handler
+    must not return. None: only a line on stderr before the exit (instead of Xlib's)."""
+    global _x_lost
+    _x_lost = callback
+
+
+def _lost_x(name: str) -> None:
+    """Xlib's I/O error, in the thread that met it: the callback, a flush, the exit."""
+    try:
+        if _x_lost is not None:
+            _x_lost(name)
+        else:
+            print(f"lost the connection to the X display {name}", file=sys.stderr)
+    except BaseException as e:  # one line, never a traceback out of a C callback
+        print(f"lost the connection to the X display {name}; then {e!r}", file=sys.stderr)
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(X_LOST_EXIT)
 
 
 def catch_x_errors() -> bool:
-    """Route Xlib's protocol errors (BadWindow, BadDrawable ...) into X_ERRORS (again, if
-    something else was put in its place); True when done (libX11 is there: SDL's x11 driver
-    loads the same library)."""
-    global _x_handler, _x_set_handler
-    if _x_set_handler is not None:
-        _x_set_handler(_x_handler)
+    """Route Xlib's protocol errors (BadWindow, BadDrawable ...) into X_ERRORS and its I/O
+    error (the connection lost) to `on_x_lost`'s callback (again, if something else was put in
+    their place); True when done (libX11 is there: SDL's x11 driver loads the same library,
+    and installs no I/O error handler of its own)."""
+    global _x_handlers, _x_install
+    if _x_install is not None:
+        _x_install()
         return True
     try:
         x11 = ctypes.CDLL("libX11.so.6")
@@ -84,7 +119,10 @@ def catch_x_errors() -> bool:
         ]  # fmt: skip
 
     handler_type = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(XErrorEvent))
+    io_handler_type = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p)
     x11.XGetErrorText.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_int]
+    x11.XDisplayString.argtypes = [ctypes.c_void_p]
+    x11.XDisplayString.restype = ctypes.c_char_p
 
     def handler(display: int, event: ctypes._Pointer) -> int:
         e = event.contents
@@ -93,11 +131,23 @@ def catch_x_errors() -> bool:
         X_ERRORS.append(f"{text.value.decode(errors='replace')}, request {e.request_code}")
         return 0
 
-    _x_handler = handler_type(handler)
+    def io_handler(display: int) -> int:
+        name = (x11.XDisplayString(display) or b"").decode(errors="replace")
+        _lost_x(name or os.environ.get("DISPLAY", "?"))
+        return 0  # not reached
+
+    _x_handlers = (handler_type(handler), io_handler_type(io_handler))
     x11.XSetErrorHandler.argtypes = [handler_type]
     x11.XSetErrorHandler.restype = ctypes.c_void_p
-    _x_set_handler = x11.XSetErrorHandler
-    _x_set_handler(_x_handler)
+    x11.XSetIOErrorHandler.argtypes = [io_handler_type]
+    x11.XSetIOErrorHandler.restype = ctypes.c_void_p
+
+    def install() -> None:
+        x11.XSetErrorHandler(_x_handlers[0])
+        x11.XSetIOErrorHandler(_x_handlers[1])
+
+    _x_install = install
+    install()
     return True
 
 

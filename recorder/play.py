@@ -34,7 +34,7 @@ import pygame  # noqa: E402
 from datasets.env import FRAMES_PER_SECOND, EnvSettings, make_env  # noqa: E402
 from datasets.episode import EpisodeBuilder, Policy, end_reason_of  # noqa: E402
 from datasets.format import Episode  # noqa: E402
-from recorder.display import Display, Hud, open_video  # noqa: E402
+from recorder.display import Display, Hud, on_x_lost, open_video  # noqa: E402
 from recorder.keys import (  # noqa: E402
     CONTROL_KEYS,
     CONTROLS_LEGEND,
@@ -229,6 +229,9 @@ class KeyboardRecorder:
         self._slow_note = ""  # for the episode being finished
         self._lost_said = False  # the window is gone, and that was said
         self.display: Display | None = None
+        self._builder: EpisodeBuilder | None = None  # the episode being played
+        self._start_speed = self.speed  # its speed when it started
+        self._lost_episode: tuple[int, int | None] | None = None  # (id, index) when X was lost
 
     # --- entry point -----------------------------------------------------------------------
     def run(self) -> RecordResult:
@@ -244,6 +247,7 @@ class KeyboardRecorder:
                 self.result.appended_to = self.first_index
                 self.echo(f"appending to {self.out} ({self.first_index} episodes)")
         self.display = None
+        on_x_lost(self._x_lost)
         try:
             self._open()
             if not self.show_start or self._start_screen():
@@ -256,16 +260,46 @@ class KeyboardRecorder:
             if self.display is not None:
                 self.env.on_frame = None
                 self.display.close()
+            on_x_lost(None)
             if self.saver is not None:
                 self._close_saver(self.saver)
         return self.result
 
-    def _close_saver(self, saver: BackgroundWriter) -> None:
+    def _close_saver(self, saver: BackgroundWriter, say_wait: bool = True) -> None:
+        def on_wait(n: int) -> None:
+            self.echo(f"writing {n} episode(s) to {self.out} ...")
+
         try:
-            saver.close(on_wait=lambda n: self.echo(f"writing {n} episode(s) to {self.out} ..."))
+            saver.close(on_wait=on_wait if say_wait else None)
         finally:  # nothing saved (quit at once, or the first write failed): no new file
             if not saver.appending and saver.written == 0:
                 self.out.unlink(missing_ok=True)
+
+    def _x_lost(self, display: str) -> None:
+        """The connection to the X server is lost (the process exits after this): the episode
+        being played saved as player_quit, every episode still queued written, one line."""
+        line = f"lost the connection to the X display {display}"
+        builder, saver, self.saver = self._builder, self.saver, None
+        if saver is None:
+            if builder is not None:
+                line += f"; stopped in {self._episode_name()} at step {len(builder)}"
+            self.echo(line)
+            return
+        episode = None
+        if builder is not None and len(builder):
+            episode = builder.finish(END_BY_COMMAND["quit"], **self._finish_args(self._start_speed))
+            self._lost_episode = (id(episode), None)
+            saver.submit(episode)
+        try:
+            self._close_saver(saver, say_wait=False)
+        except Exception as e:
+            self.echo(f"{line}; could not save the episode being played ({e})")
+            return
+        if episode is None:
+            self.echo(f"{line}; no episode was being played")
+        else:
+            index = self._lost_episode[1]
+            self.echo(f"{line}; saved episode {index} ({episode.length} steps) to {self.out}")
 
     def _open(self) -> None:
         """Make the environment and the window (pygame.error when there is no display)."""
@@ -490,6 +524,12 @@ class KeyboardRecorder:
         return seed
 
     def _play_episode(self) -> None:
+        try:
+            self._play()
+        finally:
+            self._builder = None  # saved, discarded, or not started
+
+    def _play(self) -> None:
         self.attempt += 1
         self.step = 0
         self._speed_log, self._pauses, self._action = [], [], ""
@@ -514,7 +554,8 @@ class KeyboardRecorder:
         builder = EpisodeBuilder(obs, seed, self.source, rgb=info["rgb"] if self.keep_rgb else None)
         self.pace.start(time.perf_counter())
         self._episode_undrawn = 0
-        start_speed = self.speed
+        start_speed = self._start_speed = self.speed
+        self._builder = builder
         action = 0
         while True:
             self._update_hud(builder)
@@ -618,6 +659,9 @@ class KeyboardRecorder:
             self.done = True
 
     def _written(self, index: int, episode: Episode) -> None:
+        if self._lost_episode is not None and self._lost_episode[0] == id(episode):
+            self._lost_episode = (id(episode), index)  # the X-lost line tells of it
+            return
         text = (
             f"saved episode {index}: {episode.length} steps, score {episode.score:g}, "
             f"{episode.end_reason}"

@@ -547,3 +547,52 @@ def test_log_lines_from_the_writer_thread_and_the_game_loop_stay_whole(tmp_path)
         t.join()
     lines = "".join(out).splitlines()
     assert sorted(lines) == sorted(f"{n}{i}" for n in "ab" for i in range(20))
+
+
+def test_a_lost_x_connection_writes_the_queued_episodes_then_the_one_played(tmp_path, monkeypatch):
+    """What Xlib's I/O error handler runs (`recorder.display._lost_x`) mid-episode, with the
+    episode saved before still queued for the writer: both are written, the one played as
+    player_quit with its steps, one line says so, and the process exits 1."""
+    from recorder import display
+
+    out = tmp_path / "lost.h5"
+    gate = threading.Event()
+    original = datasets.writer.DemoWriter.write
+
+    def gated(self, episode):
+        assert gate.wait(10)
+        return original(self, episode)
+
+    class Exited(BaseException):
+        pass
+
+    exits = []
+
+    def exit_(code):
+        exits.append(code)
+        raise Exited
+
+    monkeypatch.setattr(datasets.writer.DemoWriter, "write", gated)
+    monkeypatch.setattr(os, "_exit", exit_)
+
+    class Lose(Script):
+        def __call__(self, rec):
+            if (rec.attempt, rec.step) == (1, 7):
+                assert rec.saver.pending == 1  # episode 0, still to be written
+                threading.Timer(0.1, gate.set).start()
+                display._lost_x(":99")
+            super().__call__(rec)
+
+    said = []
+    rec = recorder(out, Lose({(0, 5): tap("return")}), echo=said.append)
+    with pytest.raises(Exited):
+        rec.run()
+    assert exits == [1]
+    lost = "lost the connection to the X display :99; saved episode 1 (7 steps)"
+    assert said[-1] == f"{lost} to {out}"
+    assert said[-2].startswith("saved episode 0: 5 steps, score 0, player_save")
+    assert validate(out, frames=True).ok
+    with DemoFile(out) as demos:
+        assert [(e.length, e.end_reason) for e in demos.episodes] == [
+            (5, "player_save"), (7, "player_quit")
+        ]

@@ -11,6 +11,8 @@ import os
 import re
 import shutil
 import signal
+import subprocess
+import sys
 import threading
 import time
 from collections import Counter
@@ -18,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from xserver import SCREEN, Recorder, XServer, missing_tools
+from xserver import REPO, SCREEN, Recorder, XServer, missing_tools
 
 from datasets.env import ATARI_ACTIONS
 from datasets.reader import DemoFile
@@ -30,14 +32,19 @@ STEPS_PER_SECOND = 15  # Atari at speed 1: 60 frames/s, 4 frames a step
 TITLE = "dqfd record: Hero"
 
 
-@pytest.fixture(scope="module")
-def x(tmp_path_factory):
+def needs_x() -> None:
+    """Skip without Xvfb and xdotool (fail under CI)."""
     missing = missing_tools()
     if missing:
         message = f"needs {' and '.join(missing)} (apt-get install xvfb xdotool)"
         if os.environ.get("CI"):
             pytest.fail(message)
         pytest.skip(message)
+
+
+@pytest.fixture(scope="module")
+def x(tmp_path_factory):
+    needs_x()
     server = XServer(tmp_path_factory.mktemp("xvfb"))
     yield server
     server.stop()
@@ -370,3 +377,49 @@ def test_dqfd_watch_plays_a_trained_run_in_real_time_pauses_and_stops_on_esc(x, 
     assert shot[HUD_HEIGHT // 4, 14].tolist() != [230, 30, 30]  # watching records nothing
     q_line = shot[HUD_HEIGHT // 2 : HUD_HEIGHT].max(axis=2) > 200
     assert q_line.sum() > 300 and q_line[:, 300:].sum() > 0  # "Q: greedy ..., spread ..."
+
+
+def test_a_lost_x_connection_saves_the_episode_being_played_and_exits(tmp_path):
+    """The X server killed mid-episode (as when an ssh -X tunnel drops): Xlib's I/O error
+    handler would print and exit, losing the episode; the recorder saves it as player_quit
+    with every step played, keeps the one saved before, says so in one line and exits 1."""
+    needs_x()
+    server = XServer(tmp_path / "fb")  # its own server: this one is killed
+    out = tmp_path / "lost.h5"
+    rec = None
+    try:
+        rec, _ = start(server, out, "--seed", "7")
+        rec.wait_for("episode 0: playing (seed 7)")
+        hold(server, ["Right"], 0.6)
+        server.xdotool("key", "Return")
+        rec.wait_for("episode 1: playing (seed 8)")
+        server.xdotool("keydown", "Left")  # held when the server goes
+        time.sleep(1.0)
+        server.proc.kill()
+        server.proc.wait(10)
+        code = rec.finish()
+        err = rec.proc.stderr.read()
+    finally:
+        if rec is not None:
+            rec.kill()
+        server.stop()
+    assert code == 1, (code, rec.lines, err)
+    lost = re.fullmatch(
+        rf"lost the connection to the X display {re.escape(server.display)}; saved episode 1 "
+        rf"\((\d+) steps\) to {re.escape(str(out))}",
+        rec.lines[-1],
+    )
+    assert lost, rec.lines
+    assert any(x.startswith("saved episode 0:") and "player_save" in x for x in rec.lines)
+    assert "Traceback" not in err and "XIO" not in err, err
+    with DemoFile(out) as demos:
+        ep0, ep1 = demos.load(0), demos.load(1)
+    assert (ep1.end_reason, ep1.seed, ep1.length) == ("player_quit", 8, int(lost[1]))
+    names = [ATARI_ACTIONS[a] for a in ep1.actions]
+    assert abs(names.count("LEFT") - STEPS_PER_SECOND) <= 4 and set(names) <= {"NOOP", "LEFT"}
+    assert ep0.end_reason == "player_save" and ATARI_ACTIONS.index("RIGHT") in ep0.actions
+    inspect = subprocess.run(
+        [sys.executable, "-m", "cli", "inspect", "--replay", str(out)],
+        cwd=REPO, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert inspect.returncode == 0, inspect.stderr

@@ -40,15 +40,16 @@ def missing_tools() -> list[str]:
 
 
 class XServer:
-    """Xvfb with one 1024x768x24 screen; `display` is its ":N"."""
+    """Xvfb with one 1024x768x24 screen; `display` is its ":N". `args` go to Xvfb too
+    (`-extension MIT-SHM`: a server without shared memory, as over a network)."""
 
-    def __init__(self, fbdir: Path, size: tuple[int, int] = SCREEN):
+    def __init__(self, fbdir: Path, size: tuple[int, int] = SCREEN, args: tuple[str, ...] = ()):
         self.fbdir = Path(fbdir)
         self.fbdir.mkdir(parents=True, exist_ok=True)
         read, write = os.pipe()
         self.proc = subprocess.Popen(
             ["Xvfb", "-displayfd", str(write), "-screen", "0", f"{size[0]}x{size[1]}x24",
-             "-fbdir", str(self.fbdir), "-nolisten", "tcp", "-noreset"],
+             "-fbdir", str(self.fbdir), "-nolisten", "tcp", "-noreset", *args],
             pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         os.close(write)
