@@ -45,6 +45,7 @@ from dqfd.checkpoint import (
 )
 from dqfd.config import Config
 from dqfd.loss import BATCH_TERMS, LOSS_TERMS
+from dqfd.machine import machine_record
 from dqfd.memory import check_batch_memory
 from dqfd.precision import resolve_precision
 from dqfd.runlog import ProgressDisplay, RunDir
@@ -442,7 +443,7 @@ def _meta(cfg: Config, settings: EnvSettings, demos: str | None, preset: str) ->
         "demos": None if demos is None else str(Path(demos).resolve()),
         "torch": torch.__version__,
         "python": platform.python_version(),
-        "machine": f"{platform.machine()} {os.cpu_count()} cpus",
+        **machine_record(torch.get_num_threads()),
     }
 
 
@@ -843,7 +844,9 @@ def _resume_writing(
 def _describe(cfg: Config, settings: EnvSettings, preset: str, demos: Any, why: str) -> str:
     fields = " ".join(f"{k}={v}" for k, v in cfg.to_dict().items())
     src = f"demos {demos}" if demos is not None else "no demos"
+    m = machine_record(torch.get_num_threads())
     return (
         f"dqfd train: preset {preset}, {settings.display_name}, {src}\n"
+        f"machine: {m['cpu']}, {m['machine']}, {m['torch_threads']} torch threads\n"
         f"precision: {cfg.precision} ({why})\nconfig: {fields}"
     )

@@ -133,14 +133,14 @@ def _policy(tb: Testbed) -> str:
 
 
 def _machine(folder: Path) -> str:
-    """The machine the runs name in their config.json, with this CPU's model."""
-    from benchmarks.machine import cpu_model
-
-    cpu = cpu_model()
+    """The machines the runs' config.json files name (CPU model where recorded: runs from
+    before it was recorded say so rather than borrow this machine's)."""
+    seen: dict[str, None] = {}
     for cfg in sorted(folder.glob(f"*/{RunFiles.CONFIG}")):
         meta = json.loads(cfg.read_text())
-        return f"{meta.get('machine', '?')} ({cpu}), torch {meta.get('torch', '?')}"
-    return cpu
+        cpu = meta.get("cpu", "CPU not recorded")
+        seen[f"{meta.get('machine', '?')} ({cpu}), torch {meta.get('torch', '?')}"] = None
+    return "; ".join(seen) or "no runs"
 
 
 def analyze(tb: Testbed, root: Path = RUNS, results: Path = RESULTS) -> str:

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from dqfd.machine import cpu_model
 from experiments import analyze, run
 from experiments.analyze import Run, catch_up, curve, window_mean
 from experiments.stats import mean_ci
@@ -124,6 +125,15 @@ def test_tiny_sweep_end_to_end(
     assert rows["pdd-dqn"].split("|")[6].strip() == "2"
     assert rows["pdd-dqn"].split("|")[3].strip() == "-200.0"  # first 200 steps: one episode
     assert "step 400" in text  # the up-sample table reaches the end of the budget
+
+    # the machine named is the one each run recorded, not the one the analysis runs on
+    meta = json.loads((root / "tiny" / "dqfd-s0" / "config.json").read_text())
+    assert meta["cpu"] == cpu_model() and meta["torch_threads"] == 1
+    meta["cpu"] = "Elsewhere CPU 9000"
+    (root / "tiny" / "dqfd-s0" / "config.json").write_text(json.dumps(meta))
+    text = analyze.analyze(run.load_testbed(str(path)), root, results)
+    machine = next(line for line in text.splitlines() if line.startswith("Machine: "))
+    assert "(Elsewhere CPU 9000)" in machine and f"({cpu_model()})" in machine
 
 
 def test_execute_runs_in_parallel_and_reports_failures(
