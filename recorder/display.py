@@ -3,8 +3,14 @@
 `open_video()` starts pygame's video and refuses SDL's windowless fallbacks, so a missing
 display is one clear error instead of an invisible window. Xlib's handlers are replaced: X
 protocol errors (the window destroyed from outside) are collected for the recorder to act on,
-and a lost connection to the X server calls `on_x_lost`'s callback before the exit Xlib forces. `fit_zoom` picks the largest zoom
-whose window fits the screen. The window can be resized; the game keeps its aspect ratio.
+and a lost connection to the X server calls `on_x_lost`'s callback before the exit Xlib forces.
+`fit_zoom` picks the largest zoom whose window fits the screen. The window can be resized; the
+game keeps its aspect ratio.
+
+A slow X display (`slow_display`: a remote DISPLAY, a server without shared memory, or a
+whole window that took over SLOW_SEND_MS to send when it opened) gets a default zoom of at most
+SLOW_ZOOM and only one frame in SLOW_DRAW_EVERY drawn (`Display.draw_every`); the game's clock
+and what is recorded do not change.
 
 Each game frame sends only what changed to the screen (`pygame.display.update(rects)`): the
 game's rectangle, and the HUD bar when its text changes; the whole window after a resize or a
@@ -16,9 +22,11 @@ at the screen's resolution, so it is the one used.
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 import sys
 import tempfile
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -41,9 +49,16 @@ BODY_MIN_PX = 16  # a text screen's lines: wrapped rather than smaller than this
 # Left free on the screen for a window's title bar and a desktop panel.
 SCREEN_MARGIN = (20, 80)
 NO_WINDOW_DRIVERS = ("offscreen", "dummy")
-# On a remote X display (ssh -X: DISPLAY=localhost:10.0) every frame drawn crosses the network:
-# the default zoom is at most this.
-REMOTE_ZOOM = 2
+# On a slow X display every frame drawn is sent through the X connection (ssh -X: across the
+# network, DISPLAY=localhost:10.0; a server without MIT-SHM: through its socket, as SDL then
+# sends images with XPutImage): the default zoom is at most SLOW_ZOOM, and one emulator frame in
+# SLOW_DRAW_EVERY is drawn (Atari: 30 of 60 a second).
+SLOW_ZOOM, SLOW_DRAW_EVERY = 2, 2
+# The window is sent whole SEND_PROBES times when it opens; a median over SLOW_SEND_MS (about 2
+# frames at 60 Hz) marks the display slow. Measured under Xvfb on a loaded 2-core VM: 8 ms for
+# a 480x678 window (zoom 3; max 11), 12 ms for 640x888 (zoom 4; max 21); over ssh -X the 1.3 MB
+# of a 480x678 window take about 100 ms on a 100 Mbit/s link.
+SEND_PROBES, SLOW_SEND_MS = 5, 30.0
 BACKGROUND = (0, 0, 0)
 TEXT = (230, 230, 230)
 DIM = (150, 150, 150)
@@ -96,6 +111,15 @@ def _lost_x(name: str) -> None:
         os._exit(X_LOST_EXIT)
 
 
+@functools.cache
+def _libx11() -> ctypes.CDLL | None:
+    """libX11, the library SDL's x11 driver loads too; None where there is none."""
+    try:
+        return ctypes.CDLL("libX11.so.6")
+    except OSError:
+        return None
+
+
 def catch_x_errors() -> bool:
     """Route Xlib's protocol errors (BadWindow, BadDrawable ...) into X_ERRORS and its I/O
     error (the connection lost) to `on_x_lost`'s callback (again, if something else was put in
@@ -105,9 +129,8 @@ def catch_x_errors() -> bool:
     if _x_install is not None:
         _x_install()
         return True
-    try:
-        x11 = ctypes.CDLL("libX11.so.6")
-    except OSError:
+    x11 = _libx11()
+    if x11 is None:
         return False
 
     class XErrorEvent(ctypes.Structure):
@@ -215,6 +238,40 @@ def remote_display(display: str | None) -> bool:
     return host not in ("", "unix") and not host.startswith("/")
 
 
+def shared_memory(display: str | None) -> bool | None:
+    """Whether the X server of `display` offers MIT-SHM (SDL draws a window through shared
+    memory then; without it every frame's pixels go through the X connection); None when it
+    cannot be asked."""
+    x11 = _libx11()
+    if x11 is None or not display:
+        return None
+    x11.XOpenDisplay.argtypes = [ctypes.c_char_p]
+    x11.XOpenDisplay.restype = ctypes.c_void_p
+    x11.XCloseDisplay.argtypes = [ctypes.c_void_p]
+    query = x11.XQueryExtension
+    query.argtypes = [ctypes.c_void_p, ctypes.c_char_p, *[ctypes.POINTER(ctypes.c_int)] * 3]
+    dpy = x11.XOpenDisplay(display.encode())
+    if not dpy:
+        return None
+    try:
+        codes = [ctypes.c_int() for _ in range(3)]
+        return bool(query(dpy, b"MIT-SHM", *(ctypes.byref(c) for c in codes)))
+    finally:
+        x11.XCloseDisplay(dpy)
+
+
+def slow_display(driver: str, display: str | None) -> str:
+    """Why drawing on SDL's `driver` at X `display` will be slow, before any window is open
+    ("" when nothing says so): a remote display, or a server without shared memory."""
+    if driver != "x11":
+        return ""
+    if remote_display(display):
+        return f"remote display DISPLAY={display}"
+    if shared_memory(display) is False:
+        return f"no shared memory (MIT-SHM) on DISPLAY={display}"
+    return ""
+
+
 @dataclass
 class Hud:
     """What the HUD bar shows. `episode` is the episode's index in the file (or its number,
@@ -283,9 +340,10 @@ class Fonts:
 class Display:
     """A resizable window showing RGB frames scaled by `zoom` (None: fit the screen), a HUD
     bar on top. `size` is the window's size at start. A zoom too large for the screen is
-    brought down to the one that fits, and on a remote X display the default is at most
-    REMOTE_ZOOM; `warning` says so ("" otherwise). Drivers without a screen (dummy) take any
-    zoom."""
+    brought down to the one that fits; on a slow display (`slow` says why, "" otherwise) the
+    default zoom is at most SLOW_ZOOM and `draw_every` is SLOW_DRAW_EVERY (1 otherwise: every
+    frame is to be drawn); `warning` says what was changed and why ("" otherwise). Drivers
+    without a screen (dummy) take any zoom."""
 
     def __init__(self, title: str, frame_shape: tuple[int, int], zoom: float | None = None):
         if zoom is not None and zoom <= 0:
@@ -295,37 +353,66 @@ class Display:
         h, w = frame_shape
         desktop = pygame.display.get_desktop_sizes()[0]
         fits = fit_zoom(frame_shape, desktop)
-        self.warning = ""
+        warnings = []
+        chosen = zoom is None
         if zoom is None:
             zoom = fits
-            display = os.environ.get("DISPLAY")
-            if driver == "x11" and remote_display(display) and zoom > REMOTE_ZOOM:
-                zoom = REMOTE_ZOOM
-                self.warning = (
-                    f"remote display (DISPLAY={display}): zoom {zoom}, as every frame drawn "
-                    "crosses the network (--zoom to choose)"
-                )
         elif zoom > fits and driver not in NO_WINDOW_DRIVERS:
-            self.warning = (
+            warnings.append(
                 f"--zoom {zoom:g} does not fit the {desktop[0]}x{desktop[1]} screen (the window "
                 f"would be {round(w * zoom)}x{round(h * zoom) + HUD_HEIGHT}): zoom {fits:g}"
             )
             zoom = fits
-        self.zoom = zoom
+        self.slow = slow_display(driver, os.environ.get("DISPLAY"))
+        smaller = chosen and zoom > SLOW_ZOOM
+        if self.slow and smaller:
+            zoom = SLOW_ZOOM
         self.frame_size = (w, h)
-        self.size = (max(MIN_WIDTH, round(w * zoom)), max(1, round(h * zoom)) + HUD_HEIGHT)
         self._x11 = driver == "x11"
         X_ERRORS.clear()
         if self._x11:
             catch_x_errors()
-        self.screen = pygame.display.set_mode(self.size, pygame.RESIZABLE)
+        self._open(zoom)
         pygame.display.set_caption(title)
+        if not self.slow:
+            ms = self._send_ms()
+            if ms > SLOW_SEND_MS:
+                self.slow = f"the whole window took {ms:.0f} ms to send"
+                if smaller:
+                    self._open(SLOW_ZOOM)
+        self.draw_every = SLOW_DRAW_EVERY if self.slow else 1
+        if self.slow:
+            what = f"zoom {self.zoom:g} and " if smaller else ""
+            warnings.append(
+                f"slow display ({self.slow}): {what}1 frame in {SLOW_DRAW_EVERY} drawn; the game "
+                "and the recording keep real time" + (" (--zoom to choose)" if smaller else "")
+            )
+        self.warning = "; ".join(warnings)
         self._last: np.ndarray | None = None
         self._rendered: dict[tuple, Any] = {}  # rendered lines, and text screens' sizes
         self._scaled: pygame.Surface | None = None
         self._whole = True  # the next draw sends the whole window (not only what changed)
         self._hud_key: tuple | None = None  # what the HUD bar on screen shows
         self._sized = (0, 0)  # the window's size when it was last sent whole
+
+    def _open(self, zoom: float) -> None:
+        """The window (again) at `zoom`."""
+        w, h = self.frame_size
+        self.zoom = zoom
+        self.size = (max(MIN_WIDTH, round(w * zoom)), max(1, round(h * zoom)) + HUD_HEIGHT)
+        self.screen = pygame.display.set_mode(self.size, pygame.RESIZABLE)
+
+    def _send_ms(self) -> float:
+        """The median milliseconds of sending the whole (black) window to the screen, over
+        SEND_PROBES sends after a first one."""
+        self.screen.fill(BACKGROUND)
+        pygame.display.flip()
+        times = []
+        for _ in range(SEND_PROBES):
+            t = time.perf_counter()
+            pygame.display.flip()
+            times.append(time.perf_counter() - t)
+        return float(np.median(times)) * 1000
 
     @property
     def lost(self) -> str:

@@ -3,7 +3,8 @@
 Every emulator frame goes through the environment's `on_frame` callback, paced at 60 x speed
 frames/s (gym environments: their render fps x speed) and drawn; when drawing falls behind
 that clock, frames are emulated and recorded as always but not drawn (at most MAX_UNDRAWN in
-a row), so the game keeps its time. Each episode stores the steps per second it actually
+a row), so the game keeps its time; on a display found slow when the window opened, only one frame
+in `Display.draw_every` is drawn to begin with. Each episode stores the steps per second it actually
 played, and the HUD says so when that stays below the target. Keys are read once per agent
 step and the action is held for its `frame_skip` frames; keys already held when an episode
 starts or play resumes count (the keyboard's state is read, not only key-down events). A key
@@ -128,6 +129,7 @@ class FrameStats:
     cpu: list[float] = field(default_factory=list)
     starts: list[int] = field(default_factory=list)  # index of each episode's first frame
     undrawn: int = 0  # frames emulated but not drawn (drawing was behind the clock)
+    thinned: int = 0  # frames not drawn as only one in `Display.draw_every` is (a slow display)
 
 
 @dataclass
@@ -224,6 +226,7 @@ class KeyboardRecorder:
         self._action = ""
         self.pace = Pace()
         self._undrawn = 0  # frames in a row not drawn
+        self._frames = 0  # emulator frames seen by _on_frame
         self._episode_undrawn = 0
         self._notes: dict[int, str] = {}  # id(episode) -> what its "saved" line adds
         self._slow_note = ""  # for the episode being finished
@@ -327,6 +330,8 @@ class KeyboardRecorder:
 
     # --- frames ----------------------------------------------------------------------------
     def _on_frame(self, rgb: np.ndarray) -> None:
+        self._frames += 1
+        thinned = self._frames % self.display.draw_every != 0
         if self.realtime:
             frame_s = 1.0 / (self.fps * self.speed)
             now = time.perf_counter()
@@ -336,12 +341,17 @@ class KeyboardRecorder:
             lag = now - self._next_t
             if lag > LAG_LIMIT * frame_s:
                 self._next_t += lag - LAG_LIMIT * frame_s  # a stall: that time is lost
-            if lag > 0 and self._undrawn < MAX_UNDRAWN:
+            if lag > 0 and not thinned and self._undrawn < MAX_UNDRAWN:
                 self._undrawn += 1  # behind the clock: emulated and recorded, not drawn
                 self._episode_undrawn += 1
                 self.stats.undrawn += 1
                 self._frame_done(shown=None)
                 return
+        if thinned and self._undrawn < MAX_UNDRAWN:
+            self._undrawn += 1
+            self.stats.thinned += 1
+            self._frame_done(shown=None)
+            return
         self._undrawn = 0
         self.display.draw(rgb, self.hud)
         now = time.perf_counter()
@@ -425,8 +435,8 @@ class KeyboardRecorder:
         lines = ["Keys:", *(f"  {x}" for x in self.key_map.legend)] if self.key_map else []
         lines += ["Controls:", *(f"  {x}" for x in CONTROLS_LEGEND)]
         where = f"episode {self.first_index} on" if self.first_index else "a new file"
+        lines += ["", *([f"{self.display.warning}.", ""] if self.display.warning else [])]
         lines += [
-            "",
             f"Recording to {self.out} ({where}).",
             "Press Enter or space to start, Esc to quit.",
         ]

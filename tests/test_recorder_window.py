@@ -3,8 +3,10 @@ that fails (SDL dummy driver)."""
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 
+import numpy as np
 import pygame
 import pytest
 from test_recorder import Script, recorder, tap
@@ -18,10 +20,14 @@ from recorder.display import (
     HUD_HEIGHT,
     HUD_MIN_PX,
     MIN_WIDTH,
+    SLOW_DRAW_EVERY,
+    SLOW_SEND_MS,
+    SLOW_ZOOM,
     Display,
     Hud,
     fit_zoom,
     remote_display,
+    slow_display,
 )  # fmt: skip
 
 ATARI = (210, 160)
@@ -33,6 +39,7 @@ def test_a_zoom_larger_than_the_screen_is_brought_down_with_a_warning(monkeypatc
         return "x11"
 
     monkeypatch.setattr(display_module, "open_video", x11)
+    monkeypatch.delenv("DISPLAY", raising=False)  # no X server to ask about shared memory
     pygame.display.init()
     desktop = pygame.display.get_desktop_sizes()[0]
     fits = fit_zoom(ATARI, desktop)
@@ -148,14 +155,69 @@ def test_a_remote_display_gets_a_smaller_default_zoom(monkeypatch):
     pygame.display.init()
     fits = fit_zoom(ATARI, pygame.display.get_desktop_sizes()[0])
     d = Display("t", ATARI)
-    assert d.zoom == min(fits, 2)
+    assert d.zoom == min(fits, 2) and d.draw_every == SLOW_DRAW_EVERY
     if fits > 2:
-        assert d.warning == ("remote display (DISPLAY=localhost:10.0): zoom 2, as every frame "
-                             "drawn crosses the network (--zoom to choose)")  # fmt: skip
+        assert d.warning == (
+            "slow display (remote display DISPLAY=localhost:10.0): zoom 2 and 1 frame in 2 "
+            "drawn; the game and the recording keep real time (--zoom to choose)"
+        )
     d.close()
     d = Display("t", ATARI, zoom=3)  # asked for: kept, when it fits
-    assert d.zoom == min(3, fits)
+    assert d.zoom == min(3, fits) and d.draw_every == SLOW_DRAW_EVERY
+    assert d.warning.startswith("slow display (remote display DISPLAY=localhost:10.0): 1 frame")
     d.close()
+
+
+def test_what_makes_a_display_slow_before_it_is_opened(monkeypatch):
+    monkeypatch.setattr(display_module, "shared_memory", lambda display: display != ":5")
+    assert slow_display("x11", ":5") == "no shared memory (MIT-SHM) on DISPLAY=:5"
+    assert slow_display("x11", ":0") == ""
+    assert slow_display("x11", "localhost:10.0") == "remote display DISPLAY=localhost:10.0"
+    assert slow_display("wayland", ":5") == slow_display("dummy", "localhost:10.0") == ""
+
+
+def test_a_window_slow_to_send_gets_a_smaller_zoom_and_half_its_frames_drawn(tmp_path, monkeypatch):
+    """Sending the whole window slower than SLOW_SEND_MS as it opens marks the display slow: the
+    default zoom is at most SLOW_ZOOM and one emulator frame in SLOW_DRAW_EVERY is drawn; the
+    episode recorded is the same, step for step. A zoom asked for is kept."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    keys = {(0, 3): [pygame.event.Event(pygame.KEYDOWN, key=pygame.K_RIGHT, mod=0)],
+            (0, 40): tap("escape")}  # fmt: skip
+    fast = recorder(tmp_path / "fast.h5", Script(keys))
+    fast.run()
+    assert fast.display.draw_every == 1 and fast.stats.thinned == 0
+
+    flip = pygame.display.flip
+
+    def slow_flip():
+        time.sleep(1.5 * SLOW_SEND_MS / 1000)
+        flip()
+
+    monkeypatch.setattr(pygame.display, "flip", slow_flip)
+    d = Display("t", ATARI)
+    fits = fit_zoom(ATARI, pygame.display.get_desktop_sizes()[0])
+    assert d.zoom == min(fits, SLOW_ZOOM) and d.draw_every == SLOW_DRAW_EVERY
+    assert d.warning.startswith("slow display (the whole window took ")
+    d.close()
+    d = Display("t", ATARI, zoom=4)
+    assert d.zoom == 4 and d.draw_every == SLOW_DRAW_EVERY
+    d.close()
+
+    pages = []
+    text_screen = Display.text_screen
+    monkeypatch.setattr(Display, "text_screen", lambda d, *a: pages.append(a) or text_screen(d, *a))
+    slow = recorder(tmp_path / "slow.h5", Script(keys), zoom=None, start_screen=True)
+    slow.run()
+    assert f"{slow.display.warning}." in pages[0][1]  # the start screen says it too
+    stats = slow.stats
+    assert slow.display.draw_every == SLOW_DRAW_EVERY and stats.undrawn == 0
+    assert len(stats.shown) + stats.thinned == len(stats.work) == len(fast.stats.work)
+    assert abs(stats.thinned - len(stats.work) / SLOW_DRAW_EVERY) <= 1
+    with DemoFile(tmp_path / "fast.h5") as a, DemoFile(tmp_path / "slow.h5") as b:
+        ea, eb = a.load(0), b.load(0)
+    assert ea.length == eb.length == 40
+    assert np.array_equal(ea.actions, eb.actions)
+    assert np.array_equal(ea.observations, eb.observations)
 
 
 @pytest.mark.parametrize("screen", [(800, 600), (1024, 768), (1366, 768), (1920, 1080)])

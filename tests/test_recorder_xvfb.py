@@ -25,7 +25,7 @@ from xserver import REPO, SCREEN, Recorder, XServer, missing_tools
 from datasets.env import ATARI_ACTIONS
 from datasets.reader import DemoFile
 from datasets.validate import validate
-from recorder.display import HUD_HEIGHT
+from recorder.display import HUD_HEIGHT, MIN_WIDTH
 
 pytestmark = pytest.mark.xvfb
 STEPS_PER_SECOND = 15  # Atari at speed 1: 60 frames/s, 4 frames a step
@@ -95,6 +95,7 @@ def test_keys_save_discard_quit_and_focus_in_a_real_window(x, tmp_path):
         assert (w, h) == (160 * 3, 210 * 3 + HUD_HEIGHT)
         assert left >= 0 and top >= 0 and left + w <= SCREEN[0] and top + h <= SCREEN[1]
         rec.wait_for("episode 0: playing (seed 0)")
+        assert rec.lines == ["episode 0: playing (seed 0)"]  # nothing said of a slow display
         holds = [
             (["Right"], 1.0, "RIGHT"),
             (["Left"], 0.6, "LEFT"),
@@ -423,3 +424,40 @@ def test_a_lost_x_connection_saves_the_episode_being_played_and_exits(tmp_path):
         cwd=REPO, capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert inspect.returncode == 0, inspect.stderr
+
+
+def test_an_x_server_without_shared_memory_gets_a_smaller_zoom_and_says_so(tmp_path):
+    """Xvfb without MIT-SHM (as a server across a network is): SDL then sends every frame's
+    pixels through the X connection, so the default zoom is 2, not the 3 that fits 1024x768,
+    with one frame in 2 drawn; a line says so, so does the start screen, and the game keeps
+    its 15 steps/s. (The other tests' server has MIT-SHM: zoom 3, nothing said.)"""
+    needs_x()
+    server = XServer(tmp_path / "fb", args=("-extension", "MIT-SHM"))
+    out = tmp_path / "noshm.h5"
+    rec = None
+    try:
+        rec = Recorder(server, "--game", "hero", "--out", str(out), "--seed", "1")
+        said = rec.wait_for("slow display")
+        window = server.find_window(TITLE)
+        time.sleep(0.5)
+        start_screen = window_shot(server, window)
+        server.xdotool("windowfocus", "--sync", str(window))
+        server.xdotool("key", "Return")
+        rec.wait_for("episode 0: playing")
+        time.sleep(2.0)
+        server.xdotool("key", "Escape")
+        rec.wait_for("saved episode 0:")
+        assert rec.finish() == 0
+    finally:
+        if rec is not None:
+            rec.kill()
+        server.stop()
+    assert said == (
+        f"slow display (no shared memory (MIT-SHM) on DISPLAY={server.display}): zoom 2 and 1 "
+        "frame in 2 drawn; the game and the recording keep real time (--zoom to choose)"
+    )
+    assert start_screen.shape == (210 * 2 + HUD_HEIGHT, MIN_WIDTH, 3)
+    save_shot(start_screen, tmp_path / "recorder-slow-start.png")
+    with DemoFile(out) as demos:
+        meta = demos.episodes[0].meta
+    assert meta["achieved_steps_per_second"] >= 14.0, meta
