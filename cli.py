@@ -196,10 +196,66 @@ def _same_file(a: str, b: str) -> bool:
     return os.path.exists(a) and os.path.exists(b) and os.path.samefile(a, b)
 
 
+def _rate(r: dict[str, Any]) -> str:
+    """An episode's achieved rate against its target, e.g. "14.9/15 steps/s", and "slow" under
+    90% of the target; empty for episodes that did not record it."""
+    achieved, target = r.get("achieved_steps_per_second"), r.get("steps_per_second")
+    if achieved is None:
+        return ""
+    if target is None:
+        return f"{achieved:.3g} steps/s"
+    return f"{achieved:.3g}/{target:g} steps/s" + (" slow" if r.get("slow") else "")
+
+
+def _episode_table(rows: list[dict[str, Any]]) -> Any:
+    """The episode table as one rich Text: plain columns (a rich Table costs ~1 ms a row, 5 s
+    for 5,000 episodes), the file's text never read as markup, invalid episodes in red."""
+    from rich.text import Text
+
+    def num(x: float | None, fmt: str = "{:g}") -> str:
+        return "-" if x is None else fmt.format(x)
+
+    heads = ["id", "game", "source", "steps", "score", "duration", "ended", "valid"]
+    right = {"id", "steps", "score", "duration"}
+    cells = [
+        [str(r["id"]), r["game"], r["source"], str(r["steps"]), num(r["score"]),
+         num(r["duration_s"], "{:.1f}s"), r["end_reason"], "yes" if r["valid"] else "no"]
+        for r in rows
+    ]  # fmt: skip
+    rates = [_rate(r) for r in rows]
+    if any(rates):
+        heads.append("rate")
+        for row, rate in zip(cells, rates, strict=True):
+            row.append(rate)
+    widths = [max([len(h), *(len(c[k]) for c in cells)]) for k, h in enumerate(heads)]
+
+    def line(values: list[str]) -> str:
+        cols = zip(values, widths, heads, strict=True)
+        return "  ".join(v.rjust(w) if h in right else v.ljust(w) for v, w, h in cols).rstrip()
+
+    text = Text()
+    text.append(line(heads) + "\n", style="bold")
+    text.append("  ".join("-" * w for w in widths) + "\n")
+    valid_at = sum(widths[:7]) + 2 * 7  # where the valid column starts
+    for row, r in zip(cells, rows, strict=True):
+        start = len(text)
+        text.append(line(row) + "\n")
+        if not r["valid"]:
+            text.stylize("red", start + valid_at, start + valid_at + 2)
+    text.rstrip()
+    return text
+
+
 def _print_inspection(
-    summary: dict[str, Any], report: Any, replays: list[Any] | None, console: Any, quick: bool
+    summary: dict[str, Any],
+    report: Any,
+    replays: list[Any] | None,
+    console: Any,
+    quick: bool,
+    episodes: list[dict[str, Any]] | None = None,
 ) -> None:
-    """Render `inspect`'s findings with rich: episodes, totals, actions, rewards, checks."""
+    """Render `inspect`'s findings with rich: episodes, totals, actions, rewards, checks.
+    `episodes`: the rows as the table shows them (control characters escaped, not markup)."""
     from rich import box
     from rich.table import Table
 
@@ -217,30 +273,8 @@ def _print_inspection(
         f"v{summary['format_version']}, {', '.join([str(summary['created_by']), *made])})"
     )
     console.print(head, highlight=False)
-    table = Table(box=box.SIMPLE_HEAD, pad_edge=False)
-    for col, justify in (
-        ("id", "right"),
-        ("game", "left"),
-        ("source", "left"),
-        ("steps", "right"),
-        ("score", "right"),
-        ("duration", "right"),
-        ("ended", "left"),
-        ("valid", "left"),
-    ):
-        table.add_column(col, justify=justify, overflow="fold")
-    for r in summary["episodes"]:
-        table.add_row(
-            str(r["id"]),
-            r["game"],
-            r["source"],
-            str(r["steps"]),
-            num(r["score"]),
-            num(r["duration_s"], "{:.1f}s"),
-            r["end_reason"],
-            "yes" if r["valid"] else "[red]no[/]",
-        )
-    console.print(table)
+    console.print(_episode_table(summary["episodes"] if episodes is None else episodes),
+                  soft_wrap=True)  # fmt: skip
     t, rw = summary["totals"], summary["rewards"]
     mean = rw["per_episode_score"]["mean"]
     console.print(
@@ -376,7 +410,7 @@ def inspect(
                          "it had finished writing")  # fmt: skip
         for line in drift:
             click.echo(f"Warning: {line}", err=True)
-        report = validate(demos, frames=not quick)
+        report = validate(demos, frames=not quick, quick=quick)
         summary = summarize(demos, report)
         replays = None
         if replay and report.ok:
@@ -418,7 +452,8 @@ def inspect(
         from datasets.summary import for_display
 
         shown = for_display(summary, escape)  # the file's text: no terminal escapes, no markup
-        _print_inspection(shown, report, replays, _console(highlight=False), quick)
+        rows = for_display(summary["episodes"])  # the table's: printed as text, not markup
+        _print_inspection(shown, report, replays, _console(highlight=False), quick, rows)
         for key, value in outputs.items():
             where = (
                 value if isinstance(value, str) else f"{value['path']} ({value['frames']} frames)"

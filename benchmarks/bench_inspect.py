@@ -7,8 +7,9 @@ checksum verified), against the baseline of loading every episode into memory.
 `--small N` times many small episodes instead: N one-step episodes, `dqfd inspect --quick`
 (the whole command, tables printed) and its validate + summarize, in this tree and, with
 `--baseline DIR` (a copy of an older tree, e.g. `git archive <commit> | tar -x -C DIR`), in
-that one, alternating, in the same run; CPU seconds (user + system) are the figure, as they
-move less than wall time with the load of a shared machine.
+that one, alternating, in the same run, each tree on the file its own writer makes of the
+same episodes (format version 4 here, 3 in a tree before it); CPU seconds (user + system)
+are the figure, as they move less than wall time with the load of a shared machine.
 
     .venv/bin/python -m benchmarks.bench_inspect --small 5000 --baseline /tmp/before
 """
@@ -56,7 +57,11 @@ from datasets.reader import DemoFile
 from datasets.summary import summarize
 from datasets.validate import validate
 with DemoFile(sys.argv[1], strict=False) as demos:
-    report = validate(demos, frames=sys.argv[2] == "full")
+    try:  # --quick: a version 4 file from its index (a tree before version 4 has no quick=)
+        report = validate(demos, quick=True) if sys.argv[2] == "quick" else None
+    except TypeError:
+        report = None
+    report = report or validate(demos, frames=sys.argv[2] == "full")
     summary = summarize(demos, report)
 assert report.ok, report.problems[:3]
 import resource
@@ -93,19 +98,25 @@ def small_episodes(n: int, baseline: Path | None, rounds: int) -> None:
 
     trees = {"this tree": REPO, **({"baseline": baseline} if baseline else {})}
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "small.h5"
-        seconds, _ = run(MAKE, str(path), str(n), "1")
-        print(f"file: {n} episodes x 1 step, {path.stat().st_size / 2**20:.0f} MB "
-              f"(written in {seconds:.1f} s)")  # fmt: skip
+        # each tree inspects the file its own writer makes of the same episodes (a tree before
+        # format version 4 cannot read a version 4 file)
+        paths = {tree: Path(tmp) / f"small-{k}.h5" for k, tree in enumerate(trees)}
+        for tree, where in trees.items():
+            seconds, _ = run(MAKE, str(paths[tree]), str(n), "1", cwd=where)
+            size = paths[tree].stat().st_size / 2**20
+            print(f"file ({tree}): {n} episodes x 1 step, {size:.0f} MB (written in "
+                  f"{seconds:.1f} s)")  # fmt: skip
         jobs = {
-            "dqfd inspect --quick": [sys.executable, "-m", "cli", "inspect", "--quick", str(path)],
-            "validate + summarize, --quick": [sys.executable, "-c", INSPECT, str(path), "quick"],
+            "dqfd inspect --quick": [sys.executable, "-m", "cli", "inspect", "--quick"],
+            "validate + summarize, --quick": [sys.executable, "-c", INSPECT],
         }
+        last = {"dqfd inspect --quick": [], "validate + summarize, --quick": ["quick"]}
         times: dict[tuple[str, str], list[tuple[float, float]]] = {}
         for _ in range(rounds):
             for job, argv in jobs.items():
                 for tree, where in trees.items():
-                    times.setdefault((job, tree), []).append(cpu_run(where, argv))
+                    full = [*argv, str(paths[tree]), *last[job]]
+                    times.setdefault((job, tree), []).append(cpu_run(where, full))
     for job in jobs:
         cells = []
         for tree in trees:
@@ -121,11 +132,13 @@ def small_episodes(n: int, baseline: Path | None, rounds: int) -> None:
     print(f"medians of {rounds} rounds")
 
 
-def run(code: str, *args: str) -> tuple[float, float]:
-    """Seconds and peak resident MB (the child prints its own) of `python -c code args`."""
+def run(code: str, *args: str, cwd: Path = REPO) -> tuple[float, float]:
+    """Seconds and peak resident MB (the child prints its own) of `python -c code args`, run
+    in the tree `cwd`."""
     t0 = time.perf_counter()
     out = subprocess.run(
-        [sys.executable, "-c", code, *args], cwd=REPO, check=True, capture_output=True, text=True
+        [sys.executable, "-c", code, *args], cwd=cwd, check=True, capture_output=True, text=True,
+        env={**os.environ, "PYTHONPATH": str(cwd)},
     ).stdout
     seconds = time.perf_counter() - t0
     lines = out.split()

@@ -9,11 +9,12 @@ from typing import Any
 import numpy as np
 
 FORMAT = "dqfd-demos"
-FORMAT_VERSION = 3  # what the writer writes to a new file
-READABLE_VERSIONS = (1, 2, 3)  # 1: no checksums, small columns contiguous; 2: every dataset
+FORMAT_VERSION = 4  # what the writer writes to a new file
+READABLE_VERSIONS = (1, 2, 3, 4)  # 1: no checksums, small columns contiguous; 2: every dataset
 # chunked with HDF5's Fletcher-32 checksum filter, which every HDF5 reader verifies on read;
 # 3: and a CRC-32 of every dataset's decoded rows and of the attributes (datasets/digests.py),
-# which also covers the chunk index that Fletcher-32 does not
+# which also covers the chunk index that Fletcher-32 does not; 4: and a root dataset `index`
+# with one row per episode (its attributes, dataset shapes and digests: datasets/index.py)
 EPISODE_PREFIX = "episode_"
 
 # Per-step datasets of an episode group and their dtypes. `observations` (and `rgb`) have
@@ -58,6 +59,11 @@ def has_checksums(version: int) -> bool:
 def has_digests(version: int) -> bool:
     """Whether files of a format version carry content digests (datasets/digests.py)."""
     return version >= 3
+
+
+def has_index(version: int) -> bool:
+    """Whether files of a format version carry the episode index (datasets/index.py)."""
+    return version >= 4
 
 
 def episode_name(index: int) -> str:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +22,9 @@ from datasets.format import (
     Episode,
     has_checksums,
     has_digests,
+    has_index,
 )
+from datasets.index import INDEX, IndexRow, attr_differences, read_index
 from datasets.locks import FileBusyError, ReaderLock
 from datasets.text import escape_controls
 
@@ -79,6 +82,12 @@ def read_attrs(obj: h5py.Group | h5py.Dataset) -> tuple[dict[str, Any], dict[str
     return good, bad
 
 
+@lru_cache(maxsize=64)
+def _settings(text: str) -> EnvSettings:
+    """Parsed settings, once per distinct text (every episode of a file has the same)."""
+    return EnvSettings.from_json(text)
+
+
 def open_h5(path: str | os.PathLike) -> h5py.File:
     """Open an HDF5 file read-only, turning every way it can fail into DemoFileError."""
     p = Path(path)
@@ -124,12 +133,26 @@ class DemoFile:
         # The actions and rewards validation read, (group, name) -> rows, so that the summary
         # does not open and read them again (it concatenates them all anyway).
         self.checked_columns: dict[tuple[str, str], np.ndarray] = {}
+        # Version 4: the index rows by episode name, and (episode or None, message, severity)
+        # for what is wrong with the index (validation reports them; strict opens raise on
+        # the errors). Episodes without a row are read from their groups.
+        self.rows: dict[str, IndexRow] = {}
+        self.index_problems: list[tuple[str | None, str, str]] = []
+        self.index_readable = False
         try:
             self._check_root()
             self.episodes: list[EpisodeInfo] = []
-            for name in self._episode_names():
+            names = self._episode_names()
+            if self.indexed:
+                self._read_index(names)
+            for name in names:
+                row = self.rows.get(name)
                 try:
-                    self.episodes.append(self._info(name))
+                    self.episodes.append(
+                        self._info(name)
+                        if row is None
+                        else self._info_from(name, row.attrs, "rgb" in row.datasets)
+                    )
                 except (DemoFileError, OSError, KeyError, ValueError, TypeError,
                         OverflowError) as e:  # fmt: skip
                     if strict:
@@ -177,9 +200,57 @@ class DemoFile:
             raise DemoFileError(f"{self.path}: root attribute 'settings' is invalid: {e}") from e
         self.attrs = {k: _attr_str(v) for k, v in self.h5.attrs.items()}
 
+    def _read_index(self, names: list[str]) -> None:
+        """Read the version 4 index in one go; see `rows` and `index_problems`."""
+        strict = self._strict
+
+        def problem(episode: str | None, message: str, severity: str = "error") -> None:
+            if strict and severity == "error":
+                where = f"{episode}: " if episode else ""
+                raise DemoFileError(f"{self.path}: {where}index: {message}")
+            self.index_problems.append((episode, message, severity))
+
+        if INDEX not in self._root_keys:
+            problem(None, "no index dataset: every episode read from its group", "warning")
+            return
+        try:
+            d = self.h5[INDEX]
+            if not isinstance(d, h5py.Dataset) or d.dtype != np.uint8 or d.ndim != 1:
+                raise ValueError("not a 1-D uint8 dataset")
+            rows, bad = read_index(d)
+        except (OSError, RuntimeError, ValueError, TypeError, KeyError) as e:
+            why = str(e).splitlines()[0] if str(e) else type(e).__name__
+            if "filter returned failure" in why:
+                why = "damaged data: its checksum failed"
+            problem(None, f"cannot be read ({why}): every episode read from its group instead; "
+                    "the next write to the file rebuilds it", "warning")  # fmt: skip
+            return
+        self.index_readable = True
+        unchecked = set()
+        for episode, message in bad:
+            problem(episode, message)
+            unchecked.add(episode)
+        present = set(names)
+        for row in rows:
+            first = self.rows.get(row.episode)
+            if first is not None:
+                problem(row.episode, f"row {row.line} is a second row of this episode (the "
+                        f"first is row {first.line})")  # fmt: skip
+                continue
+            self.rows[row.episode] = row
+            if row.episode not in present:
+                problem(row.episode, f"row {row.line} names an episode the file does not have "
+                        "(a deleted group?)")  # fmt: skip
+        for name in names:
+            if name not in self.rows and name not in unchecked:
+                problem(name, "no row in the index (a write interrupted between the episode "
+                        "and its row?): read from its group; the next write adds the row",
+                        "warning")  # fmt: skip
+
     def _episode_names(self) -> list[str]:
         names = []
-        for name in self.h5.keys():
+        self._root_keys = list(self.h5.keys())
+        for name in self._root_keys:
             if name.startswith(EPISODE_PREFIX):
                 suffix = name[len(EPISODE_PREFIX) :]
                 if not suffix.isdigit():
@@ -204,6 +275,10 @@ class DemoFile:
         if unreadable:  # validation names each
             key, why = next(iter(unreadable.items()))
             raise DemoFileError(f"{self.path}: {name}: attribute {key} cannot be read: {why}")
+        return self._info_from(name, a, "rgb" in g)
+
+    def _info_from(self, name: str, a: dict[str, Any], has_rgb: bool) -> EpisodeInfo:
+        """The EpisodeInfo of an episode's attributes (from its group or its index row)."""
         self._attrs[name] = a
         missing = [
             k for k in ("settings", "seed", "source", "end_reason", "length", "score") if k not in a
@@ -211,7 +286,7 @@ class DemoFile:
         if missing:
             raise DemoFileError(f"{self.path}: {name}: missing attributes {', '.join(missing)}")
         try:
-            settings = EnvSettings.from_json(_attr_str(a["settings"]))
+            settings = _settings(_attr_str(a["settings"]))
             meta = json.loads(_attr_str(a.get("meta", "{}")))
         except (ValueError, TypeError) as e:
             raise DemoFileError(f"{self.path}: {name}: invalid attribute: {e}") from e
@@ -228,7 +303,7 @@ class DemoFile:
             speed=float(a.get("speed", 1.0)),
             settings=settings,
             meta=meta,
-            has_rgb="rgb" in g,
+            has_rgb=has_rgb,
         )
 
     # --- access ----------------------------------------------------------------------------
@@ -256,6 +331,11 @@ class DemoFile:
         return has_digests(self.version)
 
     @property
+    def indexed(self) -> bool:
+        """Whether the file's format version has the episode index (version 4)."""
+        return has_index(self.version)
+
+    @property
     def num_transitions(self) -> int:
         return int(self.starts[-1])
 
@@ -265,7 +345,8 @@ class DemoFile:
         return self.episodes[-1].index + 1 if self.episodes else 0
 
     def episode_attrs(self, name: str) -> dict[str, Any] | None:
-        """The attributes of episode group `name` as read on open (None if not read)."""
+        """The attributes of episode `name` as read on open, from its index row in a version 4
+        file, else from its group (None if not read)."""
         return self._attrs.get(name)
 
     def group(self, i: int) -> h5py.Group:
@@ -273,10 +354,23 @@ class DemoFile:
         return self.h5[self.episodes[i].name]
 
     def load(self, i: int, rgb: bool = False) -> Episode:
-        """Read the i-th episode (position in `episodes`) fully into memory; in a version 3
-        file each dataset read must match its digest (DemoFileError naming it otherwise)."""
+        """Read the i-th episode (position in `episodes`) fully into memory; from version 3
+        each dataset read must match its digest, and in version 4 its index row must agree
+        with the group's attributes and with the digests of what was read (DemoFileError
+        naming the episode and dataset otherwise)."""
         info = self.episodes[i]
         g = self.group(i)
+        row = self.rows.get(info.name)
+        if row is not None:
+            a, unreadable = read_attrs(g)
+            if unreadable:
+                key, why = next(iter(unreadable.items()))
+                raise DemoFileError(f"{self.path}: {info.name}: attribute {key} cannot be read: "
+                                    f"{why}")  # fmt: skip
+            differ = attr_differences(row.attrs, a)
+            if differ:
+                raise DemoFileError(f"{self.path}: {info.name}: index: the row differs from the "
+                                    f"group ({'; '.join(differ)})")  # fmt: skip
         names = [*STEP_FIELDS, "observations", *(["rgb"] if rgb and "rgb" in g else [])]
         data = {}
         for name in names:
@@ -286,10 +380,16 @@ class DemoFile:
             except (KeyError, OSError, RuntimeError) as e:
                 raise DemoFileError(f"{self.path}: {info.name}: {name}: cannot be read: {e}") from e
             if self.digests:
-                wrong = mismatch(stored_digest(d.attrs, DATA_DIGEST), data_digest(data[name]),
-                                 "contents")  # fmt: skip
+                computed = data_digest(data[name])
+                wrong = mismatch(stored_digest(d.attrs, DATA_DIGEST), computed, "contents")
                 if wrong:
                     raise DemoFileError(f"{self.path}: {info.name}: {name}: {wrong}")
+                facts = row.datasets.get(name) if row is not None else None
+                if row is not None and (facts is None or facts.crc32 != computed):
+                    said = ("the row has no such dataset" if facts is None else
+                            f"contents differ from the row's digest (crc32 {facts.crc32} in "
+                            f"the index, {computed} read)")  # fmt: skip
+                    raise DemoFileError(f"{self.path}: {info.name}: {name}: index: {said}")
         cols, obs, screens = data, data["observations"], data.get("rgb")
         return Episode(
             observations=obs,

@@ -26,8 +26,29 @@ def _num(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
+SLOW_RATE = 0.9  # an achieved rate under 90% of the target is flagged
+
+
+def _rate(value: Any) -> float | None:
+    """A rate from an episode's meta: a finite number >= 0 (not a bool), else None."""
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    return float(value) if ok and math.isfinite(value) and value >= 0 else None
+
+
+def play_rate(meta: dict[str, Any]) -> dict[str, Any]:
+    """The keyboard recorder's rates of an episode (its meta's `steps_per_second`, the target,
+    and `achieved_steps_per_second`), and `slow` when it achieved under 90% of the target;
+    empty when the episode did not record an achieved rate."""
+    achieved = _rate(meta.get("achieved_steps_per_second")) if isinstance(meta, dict) else None
+    if achieved is None:
+        return {}
+    target = _rate(meta.get("steps_per_second")) or None
+    slow = target is not None and achieved < SLOW_RATE * target
+    return {"steps_per_second": target, "achieved_steps_per_second": achieved, "slow": slow}
+
+
 def episode_row(info: EpisodeInfo, valid: bool = True) -> dict[str, Any]:
-    """The table row of one episode."""
+    """The table row of one episode (with `play_rate`'s keys where the episode has them)."""
     return {
         "id": info.index,
         "name": info.name,
@@ -42,6 +63,7 @@ def episode_row(info: EpisodeInfo, valid: bool = True) -> dict[str, Any]:
         "start_time": info.start_time,
         "speed": _num(info.speed),
         "has_rgb": info.has_rgb,
+        **play_rate(info.meta),
     }
 
 
@@ -114,6 +136,7 @@ def summarize(demos: DemoFile, report: Report | None = None) -> dict[str, Any]:
         "format_version": demos.version,
         "checksums": demos.checksums,
         "digests": demos.digests,
+        "index": demos.indexed and demos.index_readable,
         "created": demos.attrs.get("created"),
         "created_by": demos.attrs.get("created_by"),
         "ale_version": demos.attrs.get("ale_version"),
@@ -144,6 +167,12 @@ def json_settings(demos: DemoFile) -> dict[str, Any]:
 
 def digest_line(summary: dict[str, Any], quick: bool) -> str:
     """`inspect`'s line on the content digests (format version 3) or on their absence."""
+    if summary["digests"] and quick and summary.get("index"):
+        return (
+            "Digests (--quick, from the episode index): every index row compared with its "
+            "digest, actions and rewards read and compared; the groups' attributes, the other "
+            "columns and the frames not read"
+        )
     if summary["digests"]:
         return "Digests: CRC-32 of the attributes and " + (
             "the small columns compared; frames not read (--quick)"

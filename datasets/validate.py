@@ -4,7 +4,14 @@
 naming the file, the episode group and the field. The small per-step columns are always read
 (in a version 2 file HDF5 verifies each chunk's Fletcher-32 checksum as it reads it); frames
 stay on disk unless `frames=True` asks for every chunk to be read back. In a version 3 file
-every attribute set and every dataset read is compared with its CRC-32 digest.
+every attribute set and every dataset read is compared with its CRC-32 digest; in a version 4
+file each episode's index row is compared with its group too.
+
+`quick=True` (`dqfd inspect --quick`) checks a version 4 file from its index instead: every
+row against its digest, the attributes and dataset shapes, dtypes and lengths the rows hold
+(the same checks, on the rows' values), and `actions` and `rewards` (the summary's columns),
+read and compared with the rows' digests; the groups' own attributes, the other columns and
+the frames are not read. Other versions ignore it.
 """
 
 from __future__ import annotations
@@ -41,6 +48,14 @@ from datasets.format import (
     STEP_FIELDS,
     VECTOR_OBS_DTYPE,
 )
+from datasets.index import (
+    INDEX,
+    DatasetFacts,
+    IndexRow,
+    attr_differences,
+    dataset_differences,
+    group_facts,
+)
 from datasets.reader import DemoFile, DemoFileError, read_attrs
 from datasets.text import escape_controls
 
@@ -52,6 +67,7 @@ ROOT_ATTRS = ("created", "created_by", "ale_version", "gymnasium_version")
 ROOT_ATTRS_V2 = (*ROOT_ATTRS, "opencv_version")  # and rom_md5 for Atari games
 TEMP_PREFIX = "_writing_"  # a group the writer had not finished when it was interrupted
 
+QUICK_COLUMNS = ("actions", "rewards")  # what quick=True reads of a version 4 file's episodes
 LOG_REWARD_TOLERANCE = 1e-5  # float32 storage of sign(r) * log1p(|r|)
 FRAME_BLOCK_CHUNKS = 16  # frame chunks read at a time when reading every chunk
 
@@ -101,15 +117,20 @@ class Report:
         return {"file": self.file, "ok": self.ok, "problems": [asdict(p) for p in self.problems]}
 
 
-def validate(source: DemoFile | str | os.PathLike, frames: bool = False) -> Report:
+def validate(
+    source: DemoFile | str | os.PathLike, frames: bool = False, quick: bool = False
+) -> Report:
     """Validate a demo file given as a path or an open `DemoFile`.
 
     A file that cannot be opened at all gives a report with exactly one problem. With
     `frames=True` every chunk of `observations` and `rgb` is read back too, which verifies
-    their checksums (version 2) or at least that they decompress (version 1).
+    their checksums (version 2) or at least that they decompress (version 1). `quick=True`
+    checks a version 4 file from its index (module docstring); it excludes `frames`.
     """
+    if quick and frames:
+        raise ValueError("quick and frames exclude each other")
     if isinstance(source, DemoFile):
-        return _validate_open(source, frames)
+        return _validate_open(source, frames, quick)
     path = Path(source)
     try:
         demos = DemoFile(path, strict=False)
@@ -119,15 +140,20 @@ def validate(source: DemoFile | str | os.PathLike, frames: bool = False) -> Repo
         message = message[len(prefix) :] if message.startswith(prefix) else message
         return Report(str(path), [Problem(str(path), None, "file", message)])
     with demos:
-        return _validate_open(demos, frames)
+        return _validate_open(demos, frames, quick)
 
 
-def _validate_open(demos: DemoFile, frames: bool) -> Report:
+def _validate_open(demos: DemoFile, frames: bool, quick: bool = False) -> Report:
     report = Report(str(demos.path))
-    checker = _Checker(demos, report, frames)
+    checker = _Checker(demos, report, frames, quick and demos.indexed)
     checker.root()
-    for name in sorted(demos.h5.keys(), key=_group_order):
-        if name.startswith(EPISODE_PREFIX):
+    for episode, message, severity in demos.index_problems:  # the others with their episode
+        if episode is None or episode not in demos.h5:
+            checker.add(episode, "index", message, severity)
+    names = [n for n in sorted(demos.h5.keys(), key=_group_order) if n.startswith(EPISODE_PREFIX)]
+    clean = _Screen(checker).clean(names) if checker.rows else set()
+    for name in names:
+        if name not in clean:  # every check, one episode at a time, each problem named
             checker.episode(name)
     return report
 
@@ -190,6 +216,12 @@ def _is_time(value: Any) -> bool:
         return False
 
 
+def _is_source(src: str) -> bool:
+    """human-keyboard, or a prefix ending in ":" and a name after it."""
+    prefixed = [p for p in SOURCE_PREFIXES if p.endswith(":")]
+    return src == "human-keyboard" or any(src.startswith(p) and len(src) > len(p) for p in prefixed)
+
+
 STRING_ATTRS = ("settings", "source", "end_reason", "meta")  # start_time: _is_time
 
 
@@ -206,11 +238,197 @@ def _shown(value: Any) -> str:
     return repr(_attr(value.item() if isinstance(value, np.generic) else value))
 
 
+class RowDataset:
+    """A dataset as its index row describes it, for the checks of `quick=True`: its shape,
+    dtype and digest from the row, its rows (`d[()]`) read from the file with h5py's
+    low-level API, into an array of the row's shape (a dataset of another shape fails)."""
+
+    chunks = None
+
+    def __init__(self, demos: DemoFile, path: bytes, facts: DatasetFacts):
+        self._file, self._path, self.facts = demos.h5, path, facts
+        self.shape, self.ndim, self.dtype = facts.shape, facts.ndim, facts.dtype
+        self.fletcher32 = facts.fletcher32
+        self.attrs = {} if facts.crc32 is None else {DATA_DIGEST: facts.crc32}
+
+    def __getitem__(self, key: tuple) -> np.ndarray:
+        out = np.empty(self.shape, self.dtype)
+        try:
+            d = h5py.h5d.open(self._file.id, self._path)
+            d.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
+        except (KeyError, ValueError, TypeError) as e:  # missing, or another shape or type
+            raise OSError(f"does not match its index row ({read_error(e)})") from e
+        return out
+
+
+class RowGroup:
+    """An episode group as its index row describes it (`get` gives RowDataset)."""
+
+    def __init__(self, demos: DemoFile, row: IndexRow):
+        self._demos, self.row = demos, row
+
+    def get(self, key: str) -> RowDataset | None:
+        facts = self.row.datasets.get(key)
+        path = f"{self.row.episode}/{key}".encode()
+        return None if facts is None else RowDataset(self._demos, path, facts)
+
+
+DATASETS = (h5py.Dataset, RowDataset)
+
+
+class _Screen:
+    """The checks of `quick=True` on many episodes at once: the episodes whose index rows and
+    columns pass every check, found with cheap per-row tests and numpy over all the episodes'
+    columns together. Any episode that might have a problem (an error or a warning) is left
+    to `_Checker.episode`, which names it exactly as it does for every other file."""
+
+    def __init__(self, checker: _Checker):
+        self.c = checker
+        self.demos = checker.demos
+        self.settings_ok: dict[Any, bool] = {}
+        self.source_ok: dict[Any, bool] = {}
+        s = self.demos.settings
+        if s.kind == "atari":
+            self.obs = (ATARI_OBS_DTYPE, (s.frame_size, s.frame_size))
+        else:
+            self.obs = (VECTOR_OBS_DTYPE, None)
+
+    def clean(self, names: list[str]) -> set[str]:
+        """The names among `names` with nothing to report; fills `checked_columns` for them."""
+        infos = {e.name: e for e in self.demos.episodes}
+        rows = []
+        for name in names:
+            row, info = self.demos.rows.get(name), infos.get(name)
+            if name in self.c.index_problems or row is None or info is None:
+                continue
+            if self.row_ok(name, row):
+                rows.append(row)
+        lengths = np.array([r.attrs["length"] for r in rows], dtype=np.int64)
+        starts = np.concatenate([[0], np.cumsum(lengths)])
+        columns = {key: np.empty(int(starts[-1]), STEP_FIELDS[key]) for key in QUICK_COLUMNS}
+        good = np.ones(len(rows), bool)
+        file_id = self.demos.h5.id
+        for k, row in enumerate(rows):
+            for key, out in columns.items():
+                part = out[starts[k] : starts[k + 1]]
+                try:
+                    d = h5py.h5d.open(file_id, f"{row.episode}/{key}".encode())
+                    d.read(h5py.h5s.ALL, h5py.h5s.ALL, part)
+                except (KeyError, OSError, RuntimeError, ValueError, TypeError):
+                    good[k] = False  # the episode's own check names it
+                    break
+                if data_digest(part) != row.datasets[key].crc32:
+                    good[k] = False
+                    break
+        if rows:
+            first = starts[:-1]
+            actions, rewards = columns["actions"], columns["rewards"]
+            n_actions = _num_actions(self.demos.settings.to_json())
+            bad = (actions < 0) | (actions >= n_actions) | ~np.isfinite(rewards)
+            good &= np.add.reduceat(bad, first) == 0
+            sums = np.add.reduceat(rewards.astype(np.float64), first)
+            scores = np.array([float(r.attrs["score"]) for r in rows])
+            tol = np.maximum(1e-9 * np.maximum(np.abs(sums), np.abs(scores)), 1e-6)
+            good &= np.abs(sums - scores) <= tol
+        out = set()
+        for k in np.flatnonzero(good):
+            row = rows[k]
+            out.add(row.episode)
+            for key, values in columns.items():
+                self.demos.checked_columns[(row.episode, key)] = values[starts[k] : starts[k + 1]]
+        return out
+
+    def row_ok(self, name: str, row: IndexRow) -> bool:
+        """Whether nothing in the row itself gives a problem (False: let the checker look)."""
+        a = row.attrs
+        suffix = name[len(EPISODE_PREFIX) :]
+        if not suffix.isdigit() or str(int(suffix)) != suffix:
+            return False
+        try:
+            settings, source = a["settings"], a["source"]
+            seed, n, score = a["seed"], a["length"], a["score"]
+            duration, speed, start, meta = a["duration_s"], a["speed"], a["start_time"], a["meta"]
+            reason = a["end_reason"]
+        except KeyError:
+            return False
+        if settings not in self.settings_ok:
+            self.settings_ok[settings] = self.good_settings(settings)
+        if source not in self.source_ok:
+            self.source_ok[source] = self.good_source(source)
+        if not (
+            self.settings_ok[settings]
+            and self.source_ok[source]
+            and reason in END_REASONS
+            and type(seed) is int
+            and SEED_RANGE[0] <= seed <= SEED_RANGE[1]
+            and type(n) is int
+            and n >= 1
+            and type(score) in (int, float)
+            and math.isfinite(score)
+            and type(duration) in (int, float)
+            and 0 <= duration < math.inf
+            and type(speed) in (int, float)
+            and 0 < speed < math.inf
+            and _is_time(start)
+            and isinstance(meta, str)
+            and meta.startswith("{")
+        ):
+            return False
+        # attrs_crc32 is not recomputed here: the row's own digest covers it, as written
+        if self.demos.digests and type(a.get(ATTRS_DIGEST)) is not int:
+            return False
+        return self.datasets_ok(row, n)
+
+    def good_settings(self, text: Any) -> bool:
+        if not isinstance(text, str):
+            return False
+        try:
+            return not EnvSettings.from_json(text).differences(self.demos.settings)
+        except (ValueError, TypeError):
+            return False
+
+    @staticmethod
+    def good_source(src: Any) -> bool:
+        return isinstance(src, str) and _is_source(src)
+
+    def datasets_ok(self, row: IndexRow, n: int) -> bool:
+        """The row's datasets: every one present with its dtype and shape, a checksum filter
+        (version 2 on) and a digest (version 3 on); nothing else."""
+        sets = row.datasets
+        checksums, digests = self.demos.checksums, self.demos.digests
+
+        def ok(key: str, dtype: np.dtype, shape: tuple | None, ndim: int) -> bool:
+            f = sets.get(key)
+            return (
+                f is not None
+                and f.dtype == dtype
+                and len(f.shape) == ndim
+                and f.shape[0] == (n if key in STEP_FIELDS else n + 1)
+                and (shape is None or f.shape[1 : 1 + len(shape)] == shape)
+                and (f.fletcher32 or not checksums)
+                and (isinstance(f.crc32, int) or not digests)
+            )
+
+        if not all(ok(key, dtype, None, 1) for key, dtype in STEP_FIELDS.items()):
+            return False
+        dtype, frame = self.obs
+        if not ok("observations", dtype, frame, 3 if frame else 2):
+            return False
+        if "rgb" in sets and not (ok("rgb", RGB_DTYPE, None, 4) and sets["rgb"].shape[3] == 3):
+            return False
+        return len(sets) == len(STEP_FIELDS) + 1 + ("rgb" in sets)
+
+
 class _Checker:
     """Collects problems into a report; one method per level of the file."""
 
-    def __init__(self, demos: DemoFile, report: Report, frames: bool):
+    def __init__(self, demos: DemoFile, report: Report, frames: bool, rows: bool = False):
         self.demos = demos
+        self.rows = rows  # check episodes with an index row from the row (quick=True)
+        self.index_problems: dict[str, list[tuple[str, str]]] = {}  # by episode
+        for episode, message, severity in demos.index_problems:
+            if episode is not None:
+                self.index_problems.setdefault(episode, []).append((message, severity))
         self.report = report
         self.frames = frames
         self.file = str(demos.path)
@@ -233,7 +451,7 @@ class _Checker:
             if key not in attrs:
                 self.add(None, key, "root attribute missing", "warning")
         for name in self.demos.h5.keys():  # keys only: a dangling temp group cannot be opened
-            if name.startswith(EPISODE_PREFIX):
+            if name.startswith(EPISODE_PREFIX) or (name == INDEX and self.demos.indexed):
                 continue
             if name.startswith(TEMP_PREFIX):
                 self.add(
@@ -277,12 +495,19 @@ class _Checker:
 
     # --- one episode -----------------------------------------------------------------------
     def episode(self, name: str) -> None:
+        """Every check of one episode, then what is wrong with its index row."""
+        self.episode_checks(name)
+        for message, severity in self.index_problems.get(name, ()):
+            self.add(name, "index", message, severity)
+
+    def episode_checks(self, name: str) -> None:
+        row = self.demos.rows.get(name)
         try:
-            g = self.demos.h5[name]
+            g: Any = RowGroup(self.demos, row) if self.rows and row else self.demos.h5[name]
         except (KeyError, OSError, RuntimeError) as e:
             self.add(name, "group", f"cannot be read: {e}")
             return
-        if not isinstance(g, h5py.Group):
+        if not isinstance(g, (h5py.Group, RowGroup)):
             self.add(name, "group", "is a dataset, expected a group")
             return
         suffix = name[len(EPISODE_PREFIX) :]
@@ -298,12 +523,28 @@ class _Checker:
         n, good = self.datasets(name, g, settings)
         if good:
             self.values(name, g, n, good)
+        if row is not None and isinstance(g, h5py.Group):  # the row against its group
+            self.compare_row(name, g, row)
         if not any(p.severity == "error" for p in self.report.problems[start:]):
             self.report.problems.extend(self.digest_problems)
 
-    def attributes(self, name: str, g: h5py.Group) -> EnvSettings:
+    def compare_row(self, name: str, g: h5py.Group, row: IndexRow) -> None:
+        """An index row must say what its group holds (reported like a digest mismatch)."""
+        try:
+            attrs, facts = group_facts(g)
+        except (OSError, RuntimeError, ValueError, TypeError):
+            return  # what cannot be read is reported already
+        differ = attr_differences(row.attrs, attrs) + dataset_differences(row.datasets, facts)
+        if differ:
+            self.digest_mismatch(name, "index", f"row {row.line} differs from the group "
+                                 f"({'; '.join(differ)})")  # fmt: skip
+
+    def attributes(self, name: str, g: h5py.Group | RowGroup) -> EnvSettings:
         """Check the episode's attributes; returns the settings its frames should follow."""
-        a: Any = self.demos.episode_attrs(name)  # read on open, in one pass
+        # read on open, in one pass (from the index row in a version 4 file: only quick=True
+        # checks those; otherwise the group's own are read and the row compared with them)
+        from_row = self.demos.indexed and name in self.demos.rows
+        a: Any = None if from_row and not self.rows else self.demos.episode_attrs(name)
         unreadable: dict[str, str] = {}
         if a is None:
             a, unreadable = read_attrs(g)  # the readable ones; each other one named
@@ -331,11 +572,7 @@ class _Checker:
                     self.add(name, "settings", f"differ from the file's ({'; '.join(diff)})")
         if "source" in a and isinstance(a["source"], (str, bytes)):
             src = str(_attr(a["source"]))
-            prefixed = [p for p in SOURCE_PREFIXES if p.endswith(":")]
-            if not (
-                src == "human-keyboard"
-                or any(src.startswith(p) and len(src) > len(p) for p in prefixed)
-            ):
+            if not _is_source(src):
                 self.add(
                     name, "source", f"{src!r} is not human-keyboard, policy:<name> or import:<fmt>"
                 )
@@ -377,7 +614,7 @@ class _Checker:
         lengths: dict[str, int] = {}
         for key, dtype in STEP_FIELDS.items():
             d = g.get(key)
-            if not isinstance(d, h5py.Dataset):
+            if not isinstance(d, DATASETS):
                 self.add(name, key, "dataset missing" if d is None else "is a group, not a dataset")
                 continue
             if d.ndim != 1:
@@ -392,7 +629,7 @@ class _Checker:
                 self.columns[key] = d
         frame_rows: dict[str, int] = {}
         obs = g.get("observations")
-        if not isinstance(obs, h5py.Dataset):
+        if not isinstance(obs, DATASETS):
             self.add(name, "observations", "dataset missing" if obs is None else "is a group")
         else:
             if settings.kind == "atari":
@@ -412,7 +649,7 @@ class _Checker:
                 frame_rows["observations"] = obs.shape[0]
         rgb = g.get("rgb")
         if rgb is not None:
-            if not isinstance(rgb, h5py.Dataset):
+            if not isinstance(rgb, DATASETS):
                 self.add(name, "rgb", "is a group, not a dataset")
             else:
                 self.checksum(name, "rgb", rgb)
@@ -500,13 +737,15 @@ class _Checker:
     def values(self, name: str, g: h5py.Group, n: int, good: set[str]) -> None:
         """Check the per-step values of the columns whose dtype and length are right."""
         cols = {}
-        for key in sorted(good):
+        for key in sorted(good.intersection(QUICK_COLUMNS) if self.rows else good):
             try:
                 cols[key] = self.columns[key][()]
             except (OSError, RuntimeError) as e:
                 self.add(name, key, f"cannot be read ({read_error(e)})")
             else:
                 self.data_digest(name, key, self.columns[key], data_digest(cols[key]))
+        for key in good.difference(cols):  # not read (quick=True): it must have a digest
+            self.data_digest(name, key, self.columns[key], None)
         for key in ("actions", "rewards"):  # the summary's (of valid episodes only)
             if key in cols:
                 self.demos.checked_columns[(name, key)] = cols[key]

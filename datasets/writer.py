@@ -36,7 +36,16 @@ from datasets.format import (
     episode_name,
     has_checksums,
     has_digests,
+    has_index,
     now_iso,
+)
+from datasets.index import (
+    DatasetFacts,
+    append_rows,
+    create_index,
+    encode_row,
+    group_facts,
+    rebuild_index,
 )
 from datasets.locks import WriterLock
 from datasets.provenance import tool_versions
@@ -53,7 +62,11 @@ class DemoWriter:
     a file of another format raises the reader's DemoFileError. Nothing is written then.
     Episodes appended to a file are written in that file's format version, so a file has one
     layout (a version 1 file stays version 1, without checksums; a version 2 file stays
-    version 2, without digests); `version` is the version of a new file.
+    version 2, without digests; a version 3 file stays version 3, without the episode index);
+    `version` is the version of a new file. In a version 4 file each episode's index row is
+    appended after its group has its final name; the first write also adds the rows of
+    episodes that lack one (a write killed between the two) and rebuilds an index that cannot
+    be read.
     """
 
     def __init__(
@@ -76,6 +89,8 @@ class DemoWriter:
         from datasets.reader import DemoFile  # checks an existing file before we touch it
 
         self.appending = self.path.exists()
+        self._unindexed: list[str] = []  # episode groups without an index row, to add
+        self._rebuild_index = False
         if self.appending:
             with DemoFile(self.path) as existing:
                 diff = settings.differences(existing.settings)
@@ -85,6 +100,10 @@ class DemoWriter:
                     )
                 self.next_index = existing.next_index
                 self.version = existing.version
+                if existing.indexed:
+                    self._rebuild_index = not existing.index_readable
+                    self._unindexed = [e.name for e in existing.episodes
+                                       if e.name not in existing.rows]  # fmt: skip
         else:
             try:
                 self._create(settings, version)
@@ -105,6 +124,8 @@ class DemoWriter:
                 f.attrs[key] = value
             if has_digests(version):
                 f.attrs[ATTRS_DIGEST] = attrs_digest(f.attrs)
+            if has_index(version):
+                create_index(f)
 
     def write(self, episode: Episode) -> int:
         """Write one finished episode as a new group; returns its index."""
@@ -120,15 +141,29 @@ class DemoWriter:
                     n += 1
                     tmp = f"_writing_{index}.{n}"
             g = f.create_group(tmp)
-            _write_group(g, episode, self.settings, self.version)
+            attrs, facts = _write_group(g, episode, self.settings, self.version)
             # Two flushes: the group's space is recorded while it still has a name readers
             # ignore, so a kill in the first flush cannot leave `episode_<i>` pointing past
             # the end of the file (seen in 4 of 600 random kills with a single flush).
             f.flush()
-            f.move(tmp, episode_name(index))  # the episode appears whole or not at all
+            name = episode_name(index)
+            f.move(tmp, name)  # the episode appears whole or not at all
             f.flush()
+            if has_index(self.version):  # after the episode is durable: a kill now costs
+                self._index(f, encode_row(name, attrs, facts))  # only its row
+                f.flush()
         self.next_index = index + 1
         return index
+
+    def _index(self, f: h5py.File, row: bytes) -> None:
+        """Append an episode's index row, with the rows of earlier episodes that lack one (or
+        the whole index anew when it could not be read)."""
+        if self._rebuild_index:
+            rebuild_index(f)  # the new episode's row included
+        else:
+            lines = [encode_row(name, *group_facts(f[name])) for name in self._unindexed]
+            append_rows(f, [*lines, row])
+        self._rebuild_index, self._unindexed = False, []
 
     def close(self) -> None:
         """Let other processes write to the file (the lock is also dropped when the process
@@ -195,13 +230,17 @@ def settings_json(settings: EnvSettings, version: int) -> str:
     return json.dumps(data, sort_keys=True)
 
 
-def _write_group(g: h5py.Group, ep: Episode, settings: EnvSettings, version: int) -> None:
-    """The datasets and attributes of one episode. From format version 2 every dataset is
+def _write_group(
+    g: h5py.Group, ep: Episode, settings: EnvSettings, version: int
+) -> tuple[dict[str, object], dict[str, DatasetFacts]]:
+    """The datasets and attributes of one episode; returns the attributes and the datasets'
+    facts as written (what its index row holds). From format version 2 every dataset is
     chunked with the Fletcher-32 checksum filter (in version 1 the small columns are
     contiguous and nothing has a checksum); from version 3 each dataset and the group's
     attributes carry a CRC-32 digest."""
     checksums = has_checksums(version)
     digests = has_digests(version)
+    facts: dict[str, DatasetFacts] = {}
 
     def put(name: str, data: np.ndarray, rows: int, compress: bool) -> None:
         chunked = compress or checksums
@@ -213,8 +252,10 @@ def _write_group(g: h5py.Group, ep: Episode, settings: EnvSettings, version: int
             compression_opts=COMPRESSION_LEVEL if compress else None,
             fletcher32=checksums,
         )
+        crc = data_digest(data) if digests else None
         if digests:
-            d.attrs[DATA_DIGEST] = data_digest(data)
+            d.attrs[DATA_DIGEST] = crc
+        facts[name] = DatasetFacts(data.shape, d.dtype, checksums, crc)
 
     obs_dtype = np.uint8 if settings.kind == "atari" else np.float32
     obs = np.ascontiguousarray(ep.observations, dtype=obs_dtype)
@@ -231,15 +272,20 @@ def _write_group(g: h5py.Group, ep: Episode, settings: EnvSettings, version: int
     }
     for name, dtype in STEP_FIELDS.items():
         put(name, np.asarray(columns[name], dtype=dtype), COLUMN_CHUNK_ROWS, False)
-    g.attrs["settings"] = settings_json(settings, version)
-    g.attrs["seed"] = int(ep.seed)
-    g.attrs["source"] = ep.source
-    g.attrs["start_time"] = ep.start_time
-    g.attrs["duration_s"] = float(ep.duration_s)
-    g.attrs["speed"] = float(ep.speed)
-    g.attrs["score"] = ep.score
-    g.attrs["length"] = ep.length
-    g.attrs["end_reason"] = ep.end_reason
-    g.attrs["meta"] = json.dumps(ep.meta, sort_keys=True)
-    if digests:
-        g.attrs[ATTRS_DIGEST] = attrs_digest(g.attrs)
+    attrs: dict[str, object] = {
+        "settings": settings_json(settings, version),
+        "seed": int(ep.seed),
+        "source": ep.source,
+        "start_time": ep.start_time,
+        "duration_s": float(ep.duration_s),
+        "speed": float(ep.speed),
+        "score": ep.score,
+        "length": ep.length,
+        "end_reason": ep.end_reason,
+        "meta": json.dumps(ep.meta, sort_keys=True),
+    }
+    if digests:  # of the values as written, which is what h5py reads back made plain
+        attrs[ATTRS_DIGEST] = attrs_digest(attrs)
+    for key, value in attrs.items():
+        g.attrs[key] = value
+    return attrs, facts

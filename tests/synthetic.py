@@ -107,4 +107,8 @@ def reseal(path: Path) -> Path:
                 d.attrs[DATA_DIGEST] = data_digest(d[()])
             g.attrs[ATTRS_DIGEST] = attrs_digest(g.attrs)
         f.attrs[ATTRS_DIGEST] = attrs_digest(f.attrs)
+        if int(f.attrs.get("format_version", 0)) >= 4:  # and the index rows (version 4)
+            from datasets.index import rebuild_index
+
+            rebuild_index(f)
     return path

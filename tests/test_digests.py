@@ -56,9 +56,9 @@ def copy(honest: Path, tmp_path: Path) -> Path:
     return path
 
 
-def test_an_honest_file_is_version_3_and_every_dataset_has_its_digest(honest: Path) -> None:
+def test_an_honest_file_is_version_4_and_every_dataset_has_its_digest(honest: Path) -> None:
     with DemoFile(honest) as demos:
-        assert demos.version == 3 and demos.digests
+        assert demos.version == 4 and demos.digests
         g = demos.group(1)
         for key in g:
             assert int(g[key].attrs["crc32"]) == data_digest(g[key][()]), key
@@ -114,15 +114,27 @@ def test_edited_attributes_are_caught_where_they_are(copy: Path) -> None:
     with h5py.File(copy, "r+") as f:
         f["episode_0"].attrs["seed"] = 12  # a valid seed, but not the one written
         f.attrs["created_by"] = "someone else"
-    code, _, err = inspect(str(copy), "--quick")
+    code, _, err = inspect(str(copy))
     assert code == 1
-    assert [e.split(": ", 2)[2].split(" (crc32")[0] for e in errors(err)] == [
+    assert [e.split(": ", 2)[2].split(" (")[0] for e in errors(err)] == [
         "attrs_crc32: attributes differ from their digest",
         "episode_0: attrs_crc32: attributes differ from their digest",
+        "episode_0: index: row 0 differs from the group",
     ]
+    assert "(seed 0 in the index, 12 in the group)" in err
+    # --quick reads the index, not the groups' attributes: it sees the root's edit only, and
+    # says what it did not read
+    code, out, err = inspect(str(copy), "--quick")
+    assert code == 1
+    assert [e.split(": ", 2)[2].split(" (")[0] for e in errors(err)] == [
+        "attrs_crc32: attributes differ from their digest",
+    ]
+    assert "the groups' attributes, the other columns and the frames not read" in " ".join(
+        out.split()
+    )
 
 
-def test_version_2_files_read_append_as_version_2_and_merge_into_version_3(
+def test_version_2_files_read_append_as_version_2_and_merge_into_version_4(
     tmp_path: Path,
 ) -> None:
     old = tmp_path / "v2.h5"
@@ -140,9 +152,9 @@ def test_version_2_files_read_append_as_version_2_and_merge_into_version_3(
     code, out, _ = inspect(str(old))
     assert code == 0
     assert "Digests: none (format version 2): damage to the chunk index" in " ".join(out.split())
-    new = merge([old], tmp_path / "v3.h5")
+    new = merge([old], tmp_path / "v4.h5")
     with DemoFile(new.output) as demos:
-        assert demos.version == 3 and len(demos) == 2
+        assert demos.version == 4 and len(demos) == 2
         assert int(demos.group(1)["actions"].attrs["crc32"]) == data_digest(
             demos.group(1)["actions"][()]
         )

@@ -48,7 +48,7 @@ def test_round_trip_of_every_field(tmp_path: Path) -> None:
     ep.speed = 0.5
     path = write_synthetic(tmp_path / "d.h5", [ep])
     with DemoFile(path) as demos:
-        assert demos.attrs["format"] == FORMAT and int(demos.attrs["format_version"]) == 3
+        assert demos.attrs["format"] == FORMAT and int(demos.attrs["format_version"]) == 4
         for key in ("created", "created_by", "ale_version", "gymnasium_version", "opencv_version"):
             assert demos.attrs[key]
         assert demos.attrs["rom_md5"] == hashlib.md5(ale_rom("breakout")).hexdigest()
@@ -261,7 +261,7 @@ def test_leftover_temp_group_is_replaced_by_the_next_write(tmp_path: Path) -> No
     assert validate(path).ok  # a warning only
     DemoWriter(path, SETTINGS).write(synthetic_episode(8, seed=1))
     with h5py.File(path, "r") as f:
-        assert sorted(f.keys()) == ["episode_0", "episode_1"]
+        assert sorted(f.keys()) == ["episode_0", "episode_1", "index"]
     assert validate(path, frames=True).problems == []
 
 

@@ -65,7 +65,7 @@ def test_json_numbers_match_the_data(synthetic: Path) -> None:
     assert [r["source"] for r in doc["episodes"]] == ["policy:a", "human-keyboard", "policy:a"]
     assert [r["end_reason"] for r in doc["episodes"]] == ["game_over", "player", "time_limit"]
     assert [r["valid"] for r in doc["episodes"]] == [True, True, True]
-    assert doc["game"] == "Breakout" and doc["format_version"] == 3 and doc["checksums"] is True
+    assert doc["game"] == "Breakout" and doc["format_version"] == 4 and doc["checksums"] is True
     assert doc["digests"] is True
     t = doc["totals"]
     assert (t["episodes"], t["valid_episodes"], t["steps"], t["score"]) == (3, 3, 67, 48.0)
