@@ -230,7 +230,7 @@ class DemoFile:
         for episode, message in bad:
             problem(episode, message)
             unchecked.add(episode)
-        present = set(names)
+        present = {k for k in self._root_keys if k.startswith(EPISODE_PREFIX)}
         for row in rows:
             first = self.rows.get(row.episode)
             if first is not None:

@@ -502,8 +502,9 @@ class _Checker:
 
     def episode_checks(self, name: str) -> None:
         row = self.demos.rows.get(name)
+        from_row = self.rows and row is not None and self.demos.episode_attrs(name) is not None
         try:
-            g: Any = RowGroup(self.demos, row) if self.rows and row else self.demos.h5[name]
+            g: Any = RowGroup(self.demos, row) if from_row else self.demos.h5[name]
         except (KeyError, OSError, RuntimeError) as e:
             self.add(name, "group", f"cannot be read: {e}")
             return

@@ -141,7 +141,8 @@ class DemoWriter:
                     n += 1
                     tmp = f"_writing_{index}.{n}"
             g = f.create_group(tmp)
-            attrs, facts = _write_group(g, episode, self.settings, self.version)
+            written: dict[str, dict] = {}  # what the index row holds, filled by _write_group
+            _write_group(g, episode, self.settings, self.version, written)
             # Two flushes: the group's space is recorded while it still has a name readers
             # ignore, so a kill in the first flush cannot leave `episode_<i>` pointing past
             # the end of the file (seen in 4 of 600 random kills with a single flush).
@@ -149,8 +150,8 @@ class DemoWriter:
             name = episode_name(index)
             f.move(tmp, name)  # the episode appears whole or not at all
             f.flush()
-            if has_index(self.version):  # after the episode is durable: a kill now costs
-                self._index(f, encode_row(name, attrs, facts))  # only its row
+            if has_index(self.version):  # after the episode is durable: a kill now costs its
+                self._index(f, encode_row(name, written["attrs"], written["datasets"]))  # row
                 f.flush()
         self.next_index = index + 1
         return index
@@ -231,10 +232,10 @@ def settings_json(settings: EnvSettings, version: int) -> str:
 
 
 def _write_group(
-    g: h5py.Group, ep: Episode, settings: EnvSettings, version: int
-) -> tuple[dict[str, object], dict[str, DatasetFacts]]:
-    """The datasets and attributes of one episode; returns the attributes and the datasets'
-    facts as written (what its index row holds). From format version 2 every dataset is
+    g: h5py.Group, ep: Episode, settings: EnvSettings, version: int, written: dict | None = None
+) -> None:
+    """The datasets and attributes of one episode; `written` gets the attributes and the
+    datasets' facts as written (what its index row holds). From format version 2 every dataset is
     chunked with the Fletcher-32 checksum filter (in version 1 the small columns are
     contiguous and nothing has a checksum); from version 3 each dataset and the group's
     attributes carry a CRC-32 digest."""
@@ -288,4 +289,5 @@ def _write_group(
         attrs[ATTRS_DIGEST] = attrs_digest(attrs)
     for key, value in attrs.items():
         g.attrs[key] = value
-    return attrs, facts
+    if written is not None:
+        written.update(attrs=attrs, datasets=facts)

@@ -397,15 +397,18 @@ def test_a_damaged_global_heap_names_the_episode_and_the_report_goes_on(
     data = bytearray(honest.read_bytes())
     data[heaps[2] + offset] ^= 0xFF  # episode_1's
     path.write_bytes(bytes(data))
-    for quick in (["--quick"], []):
-        result = run("inspect", str(path), *quick)
+    quick = run("inspect", str(path), "--quick")  # version 4: from the index, which is intact
+    assert quick.exit_code == 0 and "the groups' attributes" in " ".join(quick.stdout.split())
+    for full in ([],):  # every group read
+        result = run("inspect", str(path), *full)
         assert result.exit_code == 1
         lines = error_lines(result)
         assert lines and all(line.startswith(f"Error: {path}: episode_1: ") for line in lines)
         assert any("cannot be read (damaged file: " in line for line in lines), lines
         assert "attribute missing" not in result.output
         shown = [row.split()[0] for row in result.stdout.splitlines() if "policy:test" in row]
-        assert shown == ["0", "2"], result.stdout  # the others are still reported
+        assert shown == ["0", "1", "2"], result.stdout  # the others are still reported
+        assert "no" in [r.split()[-1] for r in result.stdout.splitlines() if r.startswith(" 1 ")]
     result = run("train", "--demos", str(path), "--out", str(tmp_path / "run"), "--quiet")
     assert result.exit_code == 1 and error_lines(result)[0].startswith(f"Error: {path}: ")
 

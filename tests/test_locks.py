@@ -64,7 +64,7 @@ def test_two_writers_into_a_new_file_never_both_succeed(tmp_path: Path, kinds) -
         assert codes == [OK, BUSY], (kinds, r, codes)  # one writes while the other tries
         with DemoFile(out) as demos:
             assert len(demos) == 1  # the winner's episode, whole
-            assert not [k for k in demos.h5.keys() if not k.startswith("episode_")]
+            assert not [k for k in demos.h5.keys() if not k.startswith("episode_") and k != "index"]
         assert not lock_path(out).exists()  # the last writer removed its lock file
 
 
