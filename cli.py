@@ -352,7 +352,10 @@ def _print_inspection(
     help="Video frame rate (default: real time).",
 )
 @click.option(
-    "--quick", is_flag=True, help="Skip reading the frames (checks the small columns only)."
+    "--quick",
+    is_flag=True,
+    help="Skip the frames (a version 4 file: checked from its episode index, with its actions "
+    "and rewards read).",
 )
 @click.option("--frames", is_flag=True, hidden=True, help="The default now; kept for old scripts.")
 @one_line_errors
@@ -370,8 +373,9 @@ def inspect(
     """Validate and summarize a demo file: episodes, totals, actions, rewards.
 
     Reads every chunk of every episode, which verifies the checksums of a version 2 file
-    (--quick skips the frames). Exits 1 when the file is invalid or the replay check finds a
-    difference; problems are listed on stderr, one line each.
+    (--quick skips the frames, and checks a version 4 file from its episode index). Exits 1
+    when the file is invalid or the replay check finds a difference; problems are listed on
+    stderr, one line each.
     """
     import json
     import sys
