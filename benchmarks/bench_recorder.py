@@ -12,7 +12,10 @@ the copy to it. So the real-time section plays at speed 1 (the frame clock on) f
 seconds at zoom 1-4 twice: with the dummy driver, and with SDL's x11 driver on a real X server
 (Xvfb 1920x1080, started here when `Xvfb` is installed, else the DISPLAY there is), and reports
 the agent steps per second actually played (15 is real time) and the frames drawn. Where there
-is no X server it says so and reports the dummy driver only.
+is no X server it says so and reports the dummy driver only. Last, on the same X server, the
+time from an episode's save to the next episode's first frame drawn, over STARTS starts, with
+the ROM reloads done ahead (as `dqfd record` does) and in place (`--starts-only N`: that line
+alone, this process's driver).
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ MOVE_KEYS = GAME_KEYS[:4]
 REAL_TIME_ZOOMS = (1, 2, 3, 4)
 X_SCREEN = (1920, 1080)  # zoom 4 (640 x 888) fits
 SLOW_DISPLAY_MS = 25.0  # a display slower than one 60 Hz frame per send (as over ssh -X)
+STARTS = 12  # episode starts timed
 
 
 def machine() -> str:
@@ -262,39 +266,96 @@ def realtime_rows(game: str, seconds: float, delay_ms: float = 0.0) -> list[str]
     ]
 
 
-def x11_rows(game: str, seconds: float) -> tuple[list[str], str]:
-    """(rows, where): `realtime_rows` under SDL's x11 driver in a child process, on a fresh
-    Xvfb when one is installed, else on $DISPLAY; no rows (and why) without an X server."""
+def x11_child(runs: list[list[str]], screen: tuple[int, int] = X_SCREEN) -> tuple[list[str], str]:
+    """(lines, where): this benchmark run as a child with each of `runs`' arguments under SDL's
+    x11 driver, on a fresh Xvfb of `screen` when one is installed, else on $DISPLAY; the lines
+    of its output that start with "|" or "Episode", and where they ran. No lines (and why)
+    without an X server or when a run fails."""
     from tests.xserver import XServer  # the tests' Xvfb helper
 
     server = None
     with tempfile.TemporaryDirectory() as d:
         try:
             if shutil.which("Xvfb"):
-                server = XServer(Path(d) / "fb", X_SCREEN)
+                server = XServer(Path(d) / "fb", screen)
                 # The X server at this run's priority, as a desktop's runs beside its apps
                 # (XServer undoes an inherited nice for the tests).
                 os.setpriority(os.PRIO_PROCESS, server.proc.pid, os.getpriority(os.PRIO_PROCESS, 0))
-                env, where = server.env, f"Xvfb {X_SCREEN[0]}x{X_SCREEN[1]}"
+                env, where = server.env, f"Xvfb {screen[0]}x{screen[1]}"
             elif os.environ.get("DISPLAY"):
                 env, where = dict(os.environ), f"DISPLAY={os.environ['DISPLAY']}"
             else:
                 return [], "no X server (Xvfb is not installed and DISPLAY is not set)"
             env = {**env, "SDL_VIDEODRIVER": "x11"}
-            rows = []
-            for delay in (0, SLOW_DISPLAY_MS):
-                cmd = [sys.executable, "-m", "benchmarks.bench_recorder", "--realtime-only",
-                       "--game", game, "--seconds", str(seconds),
-                       "--draw-delay-ms", str(delay)]  # fmt: skip
+            lines = []
+            for args in runs:
+                cmd = [sys.executable, "-m", "benchmarks.bench_recorder", *args]
                 out = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True,
                                      timeout=600)  # fmt: skip
                 if out.returncode != 0:
                     return [], f"the x11 run failed on {where}: {out.stderr.strip()[-300:]}"
-                rows += [x for x in out.stdout.splitlines() if x.startswith("|")]
-            return rows, where
+                lines += [x for x in out.stdout.splitlines() if x.startswith(("|", "Episode"))]
+            return lines, where
         finally:
             if server is not None:
                 server.stop()
+
+
+def x11_rows(game: str, seconds: float) -> tuple[list[str], str]:
+    """(rows, where): `realtime_rows` under SDL's x11 driver (`x11_child`), undisturbed and
+    with each send to the screen SLOW_DISPLAY_MS slower."""
+    return x11_child([
+        ["--realtime-only", "--game", game, "--seconds", str(seconds),
+         "--draw-delay-ms", str(delay)]
+        for delay in (0, SLOW_DISPLAY_MS)
+    ])  # fmt: skip
+
+
+def episode_start_ms(
+    game: str, starts: int, ahead: bool, steps: int = 8, reading_s: float = 3.0
+) -> np.ndarray:
+    """Milliseconds from the save of one episode to the first frame drawn of the next, over
+    `starts` episode starts: the real recorder at speed 1 with its frame clock on, its start
+    screen read for `reading_s`, then each episode saved with Enter after `steps` steps; the
+    ROM reloads done ahead in a child process (`ahead`, as `dqfd record` does) or in place."""
+    ended: set[int] = set()
+    shown: list[float] = []
+
+    def enter() -> None:
+        pygame.event.post(pygame.event.Event(pygame.KEYDOWN, key=pygame.K_RETURN, mod=0))
+
+    def hook(rec: KeyboardRecorder) -> None:
+        if rec.phase == "start":
+            shown.append(time.monotonic())
+            if shown[-1] - shown[0] >= reading_s:
+                enter()
+        elif rec.phase == "play" and rec.step >= steps and rec.attempt not in ended:
+            ended.add(rec.attempt)
+            enter()
+
+    with tempfile.TemporaryDirectory() as d:
+        rec = KeyboardRecorder(
+            settings_for(game), Path(d) / "starts.h5", episodes=starts + 1, speed=1.0,
+            realtime=True, event_hook=hook, echo=lambda s: None, resets_ahead=ahead,
+        )  # fmt: skip
+        rec.run()
+    shown = np.asarray(rec.stats.shown)
+    return np.asarray(
+        [(shown[shown > end][0] - end) * 1000 for end in rec.stats.ends[:-1]], dtype=float
+    )
+
+
+def starts_line(game: str, starts: int) -> str:
+    """The line of `episode_start_ms` under this process's SDL driver, the reloads done ahead
+    against in place (the baseline, the recorder before they were), and the machine."""
+    t, before = episode_start_ms(game, starts, True), episode_start_ms(game, starts, False)
+    return (
+        f"Episode start ({os.environ.get('SDL_VIDEODRIVER')}; the save to the next episode's "
+        f"first frame drawn, {game}, speed 1, seeded resets): {len(t)} starts, median "
+        f"{np.median(t):.0f} ms, max {t.max():.0f} ms with the ROM reloads done ahead (bar 300 "
+        f"ms: {'PASS' if t.max() < 300 else 'FAIL'}); in place: median {np.median(before):.0f} "
+        f"ms, max {before.max():.0f} ms; {machine()}"
+    )
 
 
 def print_realtime(game: str, seconds: float) -> None:
@@ -437,12 +498,21 @@ def main() -> None:
         help="only the real-time rows, this process's SDL driver (the x11 child)",
     )
     p.add_argument(
+        "--starts-only",
+        type=int,
+        metavar="N",
+        help="only the episode-start line over N starts, this process's SDL driver",
+    )
+    p.add_argument(
         "--draw-delay-ms",
         type=float,
         default=0.0,
         help="with --realtime-only: each send to the screen this much slower",
     )
     args = p.parse_args()
+    if args.starts_only:
+        print(starts_line(args.game, args.starts_only))
+        return
     if args.realtime_only:
         rows = realtime_rows(args.game, args.seconds, args.draw_delay_ms)
         for row in rows + ([] if args.draw_delay_ms else present_rows()):
@@ -498,7 +568,8 @@ def main() -> None:
     )
     resets, resets_cpu = work[starts] * 1000, cpu[starts] * 1000
     print(
-        f"Episode starts (seeded reset: ALE reloads the ROM) stall the window: "
+        f"Episode starts with the ROM reload in place (seeded reset; uncapped, no reloads done "
+        f"ahead: see the episode-start line) stall the window: "
         f"{len(resets)} starts, median {np.median(resets):.0f} ms wall "
         f"({np.median(resets_cpu):.0f} ms CPU time), max {resets.max():.0f} ms."
     )
@@ -528,6 +599,13 @@ def main() -> None:
 
     print()
     print_realtime(args.game, args.seconds)
+
+    print()
+    lines, where = x11_child([["--starts-only", str(STARTS), "--game", args.game]])
+    if lines:
+        print(*lines, f"(x11: {where})", sep="\n")
+    else:
+        print(f"Episode start: not measured: {where}")
 
 
 if __name__ == "__main__":

@@ -48,6 +48,7 @@ from recorder.keys import (  # noqa: E402
     joystick,
     key_map_for,
 )
+from recorder.resets import ResetsAhead  # noqa: E402
 from recorder.saver import BackgroundWriter  # noqa: E402
 
 HUMAN_SOURCE = "human-keyboard"
@@ -128,6 +129,7 @@ class FrameStats:
     shown: list[float] = field(default_factory=list)  # drawn frames only
     cpu: list[float] = field(default_factory=list)
     starts: list[int] = field(default_factory=list)  # index of each episode's first frame
+    ends: list[float] = field(default_factory=list)  # perf_counter time of each episode's save
     undrawn: int = 0  # frames emulated but not drawn (drawing was behind the clock)
     thinned: int = 0  # frames not drawn as only one in `Display.draw_every` is (a slow display)
 
@@ -157,7 +159,8 @@ class KeyboardRecorder:
     None the largest that fits the screen. `phase` is "start", "wait" (for a start key),
     "play" or "paused"; `episode` counts saved episodes, `attempt` started ones (from 0);
     `step` is the current episode's step. `realtime=False` removes the frame-rate cap
-    (tests, benchmarks).
+    (tests, benchmarks). `resets_ahead` (None: in real time, for Atari) has each episode's
+    ROM reload done ahead in a child process (recorder.resets), so episodes start at once.
     """
 
     TITLE = "dqfd record"  # the window's title, before the game's name
@@ -179,6 +182,7 @@ class KeyboardRecorder:
         start_screen: bool = True,
         event_hook: EventHook | None = None,
         echo: Callable[[str], None] = print,
+        resets_ahead: bool | None = None,
     ):
         if speed is None:
             speed = default_speed(settings) if policy is None else 1.0
@@ -199,6 +203,10 @@ class KeyboardRecorder:
         self.source = source
         self.realtime = realtime
         self.show_start = start_screen
+        if resets_ahead is None:
+            resets_ahead = realtime and settings.kind == "atari"
+        self._use_ahead = resets_ahead
+        self._ahead: ResetsAhead | None = None
         self.event_hook = event_hook
         # The writer thread logs "saved episode ..." while the game loop logs too: one line at a
         # time, or `print` (text, then newline) can glue two lines together.
@@ -253,6 +261,9 @@ class KeyboardRecorder:
         on_x_lost(self._x_lost)
         try:
             self._open()
+            if self._use_ahead:
+                self._ahead = ResetsAhead(s)
+                self._ahead.ask(self._upcoming_seed())
             if not self.show_start or self._start_screen():
                 self.phase = "play"
                 self._t_ready, self._cpu_ready = time.perf_counter(), time.thread_time()
@@ -264,6 +275,8 @@ class KeyboardRecorder:
                 self.env.on_frame = None
                 self.display.close()
             on_x_lost(None)
+            if self._ahead is not None:
+                self._ahead.close()
             if self.saver is not None:
                 self._close_saver(self.saver)
         return self.result
@@ -533,6 +546,19 @@ class KeyboardRecorder:
         self.seed += 1
         return seed
 
+    def _upcoming_seed(self) -> int:
+        """The reset seed of the next episode to start."""
+        return self.seed
+
+    def _reset(self, seed: int) -> tuple[Any, dict[str, Any]]:
+        """`env.reset(seed=seed)`, from a ROM reload done ahead when there is one; then the
+        next episode's reload is asked for."""
+        if self._ahead is None:
+            return self.env.reset(seed=seed)
+        out = self._ahead.reset(self.env, seed)
+        self._ahead.ask(self._upcoming_seed())
+        return out
+
     def _play_episode(self) -> None:
         try:
             self._play()
@@ -547,11 +573,12 @@ class KeyboardRecorder:
         name = self._episode_name()
         self._lives = self._start_lives  # the new episode's, not what the last one had left
         self._update_hud(None)
-        # A seeded reset reloads the ROM (about 0.1 s of CPU): say so rather than freeze.
+        # A seeded reset reloads the ROM (0.1-0.25 s of CPU) unless that was done ahead: say so
+        # rather than freeze.
         self.display.overlay(name.capitalize(), ["starting ..."], self.hud)
         self.stats.starts.append(len(self.stats.work))  # that frame's work includes the reset
         self._next_t = None  # the reset's stall (before its no-op frames) is not raced after
-        obs, info = self.env.reset(seed=seed)
+        obs, info = self._reset(seed)
         self._next_t = time.perf_counter()
         self._held = self._pressed()  # a key held through the reset counts from step 0
         self._lives = self._lives_in(info)
@@ -656,6 +683,7 @@ class KeyboardRecorder:
         return args
 
     def _save(self, episode: Episode) -> None:
+        self.stats.ends.append(time.perf_counter())
         if self._slow_note:
             self._notes[id(episode)], self._slow_note = self._slow_note, ""
         if self.saver is None:  # nothing written: the episode is done with now

@@ -94,6 +94,9 @@ class Watcher(KeyboardRecorder):
         self.hud.detail = ""
         return self.agent.seed(self.attempt)
 
+    def _upcoming_seed(self) -> int:
+        return self.agent.seed(self.attempt + 1)
+
     def _episode_name(self) -> str:
         of = f"/{self.max_episodes}" if self.max_episodes is not None else ""
         return f"episode {self.episode + 1}{of}"

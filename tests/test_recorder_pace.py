@@ -15,7 +15,7 @@ from datasets.env import ATARI_ACTIONS, settings_for
 from datasets.reader import DemoFile
 from datasets.replay_check import replay_check
 from recorder import play
-from recorder.display import HUD_HEIGHT, MIN_WIDTH, Display, Hud
+from recorder.display import HUD_HEIGHT, MIN_WIDTH, SEND_PROBES, Display, Hud
 from recorder.play import KeyboardRecorder, Pace, slow_text
 
 
@@ -119,6 +119,8 @@ def test_only_what_changed_is_sent_to_the_screen(monkeypatch):
     monkeypatch.setattr(pygame.display, "flip", lambda: sent.append("all"))
     monkeypatch.setattr(pygame.display, "update", lambda rects: sent.append(list(rects)))
     display = Display("test", (210, 160), zoom=2)
+    assert sent == ["all"] * (SEND_PROBES + 1)  # timed as the window opens (a slow display?)
+    sent.clear()
     frame, hud = np.zeros((210, 160, 3), np.uint8), Hud("Test")
     game = pygame.Rect((MIN_WIDTH - 320) // 2, HUD_HEIGHT, 320, 420)
     bar = pygame.Rect(0, 0, MIN_WIDTH, HUD_HEIGHT)
