@@ -293,8 +293,14 @@ class AtariEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        with _ctrl_c_after():  # a seeded reset reloads the ROM
-            self._env.reset(seed=seed)
+        loaded = (options or {}).get("loaded_state")
+        if loaded is not None and seed is not None:  # the reload done ahead (`loaded_state`)
+            self._env.seed_game(seed)  # the no-op count's generator, as the reload seeds it
+            self.restore_state(loaded)  # the emulator and its RNG just after the reload
+            self._env.reset()  # the game's reset, without reloading the ROM
+        else:
+            with _ctrl_c_after():  # a seeded reset reloads the ROM
+                self._env.reset(seed=seed)
         self._frame = 0
         noops = (
             int(self._env.np_random.integers(1, self.settings.noop_max + 1))
@@ -337,6 +343,15 @@ class AtariEnv(gym.Env):
 
     def clone_state(self) -> Any:
         return self.ale.cloneState(include_rng=True)
+
+    def loaded_state(self, seed: int) -> Any:
+        """The ALE state (its RNG included) that `reset(seed=seed)` leaves after its ROM reload,
+        before the game's reset and no-ops. `reset(seed=seed, options={"loaded_state": it})`
+        on an env of the same settings is then that seeded reset without the reload (0.1-0.25 s
+        of CPU), which recorder/resets.py does in a child process while an episode is played."""
+        self._env.seed_game(seed)
+        self._env.load_game()
+        return self.clone_state()
 
     def restore_state(self, state: Any) -> None:
         self.ale.restoreState(state)

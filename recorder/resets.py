@@ -5,10 +5,10 @@ no-op start. The reload is 0.1-0.25 s of CPU that holds the GIL (ALE rebuilds it
 palette: three quarters of it, measured with perf), so the window froze between two episodes
 and a thread could not hide it. `ResetsAhead` asks a child process (`python -m recorder.resets`,
 its own `make_env`) for the ALE state that reload leaves, RNG included, while the episode
-before is played; `reset_from` then gives `env.reset(seed=k)` from it without the reload (tests
-compare the two: emulator and RNG state, observation, info, and a trajectory with sticky
-actions). Where the child has no answer in time (it is starting, it died), the episode gets
-the ordinary seeded reset.
+before is played (`AtariEnv.loaded_state`); `env.reset(seed=k, options={"loaded_state": it})`
+is then that seeded reset without the reload (tests compare the two: emulator and RNG state,
+observation, info, and a trajectory with sticky actions). Where the child has no answer in
+time (it is starting, it died), the episode gets the ordinary seeded reset.
 """
 
 from __future__ import annotations
@@ -22,29 +22,10 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
-
 from datasets.env import AtariEnv, EnvSettings, make_env
 
 REPO = Path(__file__).resolve().parents[1]
 WAIT_S = 0.5  # the longest an episode start waits for a reload asked for and not yet answered
-
-
-def loaded_state(env: AtariEnv, seed: int) -> Any:
-    """The ALE state (its RNG included) that `env.reset(seed=seed)` leaves after its ROM reload,
-    before the game's reset and no-ops."""
-    env._env.seed_game(seed)
-    env._env.load_game()
-    return env.clone_state()
-
-
-def reset_from(env: AtariEnv, seed: int, loaded: Any) -> tuple[Any, dict[str, Any]]:
-    """`env.reset(seed=seed)`, its ROM reload replaced by `loaded` (`loaded_state` of an env of
-    the same settings and `seed`)."""
-    gym.Env.reset(env, seed=seed)  # the env's own generator and seed, as a seeded reset sets them
-    env._env.seed_game(seed)  # the no-op count's generator
-    env.restore_state(loaded)  # the emulator and its RNG just after the reload
-    return env.reset()  # the game's reset and the no-op frames (drawn), as after the reload
 
 
 class ResetsAhead:
@@ -78,7 +59,7 @@ class ResetsAhead:
         """`env.reset(seed=seed)`: from the reload done ahead when `seed`'s is there (or, asked
         for, comes within WAIT_S), else with the reload."""
         loaded = self._take(seed)
-        return env.reset(seed=seed) if loaded is None else reset_from(env, seed, loaded)
+        return env.reset(seed=seed, options=None if loaded is None else {"loaded_state": loaded})
 
     def _take(self, seed: int) -> Any:
         deadline = time.monotonic() + (WAIT_S if seed in self._asked else 0.0)
@@ -113,7 +94,7 @@ def _serve(fd: int, settings_json: str) -> None:
     while True:
         try:
             seed = conn.recv()
-            conn.send((seed, loaded_state(env, seed)))
+            conn.send((seed, env.loaded_state(seed)))
         except (EOFError, OSError):
             return
 

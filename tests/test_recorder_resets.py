@@ -1,4 +1,5 @@
-"""A seeded reset from a ROM reload done ahead (recorder.resets) is the seeded reset itself."""
+"""A seeded reset from a ROM reload done ahead (AtariEnv.loaded_state, recorder.resets) is the
+seeded reset itself."""
 
 from __future__ import annotations
 
@@ -8,12 +9,16 @@ import numpy as np
 import pytest
 
 from datasets.env import make_env, settings_for
-from recorder.resets import ResetsAhead, loaded_state, reset_from
+from recorder.resets import ResetsAhead
 
 
 def state(env) -> bytes:
     """The whole emulator state, RNG included, as bytes."""
     return pickle.dumps(env.clone_state())
+
+
+def reset_from(env, seed: int, loaded):
+    return env.reset(seed=seed, options={"loaded_state": loaded})
 
 
 def same_steps(a, b, steps: int, seed: int) -> None:
@@ -42,7 +47,7 @@ def test_a_reset_from_a_reload_done_ahead_is_the_seeded_reset(game, sticky):
         ahead.step(action % ahead.action_space.n)
     child.reset(seed=77)  # as the child process, which reloads one seed after another
     for seed in (5, 6):
-        loaded = loaded_state(child, seed)
+        loaded = child.loaded_state(seed)
         obs_a, info_a = seeded.reset(seed=seed)
         obs_b, info_b = reset_from(ahead, seed, pickle.loads(pickle.dumps(loaded)))
         assert np.array_equal(obs_a, obs_b)
@@ -52,7 +57,7 @@ def test_a_reset_from_a_reload_done_ahead_is_the_seeded_reset(game, sticky):
         assert seeded.np_random_seed == ahead.np_random_seed == seed
         assert seeded._env.np_random.bit_generator.state == ahead._env.np_random.bit_generator.state
         same_steps(seeded, ahead, 150, seed)
-    reset_from(ahead, 6, loaded_state(child, 7))
+    reset_from(ahead, 6, child.loaded_state(7))
     seeded.reset(seed=6)
     assert state(seeded) != state(ahead)  # the comparison sees the reload's seed
 
