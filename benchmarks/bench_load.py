@@ -1,14 +1,14 @@
 """Loading a demo file of 75,000 Atari transitions into the replay buffer: seconds, transitions/s;
-and what the Fletcher-32 checksums of format version 2 and the CRC-32 digests of version 3 cost
-when reading and verifying it.
+and what the Fletcher-32 checksums of format version 2, the CRC-32 digests of version 3 and the
+episode index of version 4 cost when reading and verifying it.
 
     .venv/bin/python -m benchmarks.bench_load [--transitions 75000] [--rounds 3]
 
 The file is made once (cached in $XDG_CACHE_HOME/dqfd-bench or ~/.cache/dqfd-bench) from the
 real Breakout frames of data/sample_demos.h5, its episodes written again and again through
-`DemoWriter` until the count is reached (the last one cut short), three times: as format
-version 3 (checksums and digests), 2 (checksums) and 1 (none), the same episodes. Timed on the
-version 3 file, as the trainer does it
+`DemoWriter` until the count is reached (the last one cut short), four times: as format
+version 4 (the index too), 3 (checksums and digests), 2 (checksums) and 1 (none), the same
+episodes. Timed on the version 4 file, as the trainer does it
 (`dqfd.train.load_demos` then `PrioritizedReplay.add_demos`):
 
   read       every episode read into memory (h5py, gzip-decompressed)
@@ -18,8 +18,7 @@ version 3 file, as the trainer does it
 The baseline, measured in the same run: h5py reading every episode's observations dataset
 into numpy, nothing else (the decompression floor any loader pays). Then, on both files:
 `dqfd inspect`'s validation reading every chunk (the default) and with --quick (no frames),
-and the trainer's read, each as ratios of version 2 (checksums) to version 1 (none) and of
-version 3 (digests too) to version 2.
+and the trainer's read, each as the ratio of every version to the one before it.
 """
 
 from __future__ import annotations
@@ -35,11 +34,14 @@ import numpy as np
 
 from benchmarks.machine import describe
 from datasets.env import log_reward
+from datasets.format import FORMAT_VERSION, READABLE_VERSIONS
+from datasets.format import VERSION_ADDS as ADDS
 from datasets.reader import DemoFile
 from datasets.writer import DemoWriter
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "data" / "sample_demos.h5"
+VERSIONS = READABLE_VERSIONS
 
 
 def cache_dir() -> Path:
@@ -65,7 +67,7 @@ def cut(ep, n: int):  # noqa: ANN001, ANN201 - an Episode in, an Episode out
     )
 
 
-def make_file(path: Path, transitions: int, version: int = 3) -> Path:
+def make_file(path: Path, transitions: int, version: int = FORMAT_VERSION) -> Path:
     """Write `transitions` steps of the sample's episodes (repeated) into `path` once, as
     format `version`."""
     if path.exists():
@@ -108,12 +110,12 @@ def time_floor(path: Path) -> float:
     return time.perf_counter() - t
 
 
-def time_validate(path: Path, frames: bool) -> float:
+def time_validate(path: Path, frames: bool = False, quick: bool = False) -> float:
     """Seconds of `dqfd inspect`'s validation: every chunk (frames=True) or --quick."""
     from datasets.validate import validate
 
     t = time.perf_counter()
-    report = validate(path, frames=frames)
+    report = validate(path, frames=frames, quick=quick)
     dt = time.perf_counter() - t
     assert report.ok, report.problems[:3]
     return dt
@@ -157,9 +159,9 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     files = {
         v: make_file(cache_dir() / f"breakout_{args.transitions}_fmt{v}.h5", args.transitions, v)
-        for v in (3, 2, 1)
+        for v in VERSIONS[::-1]
     }
-    path = files[3]
+    path = files[FORMAT_VERSION]
     size = path.stat().st_size
     print(f"machine: {describe()}")
     print(
@@ -190,12 +192,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def version_cost(files: dict[int, Path], rounds: int) -> None:
-    """Reading and verifying the same episodes as format version 1 (no checksums), 2
-    (Fletcher-32) and 3 (and CRC-32 digests), alternating the files so all see the same
-    machine load."""
+    """Reading and verifying the same episodes as every format version (1: no checksums, 2:
+    Fletcher-32, 3: and CRC-32 digests, 4: and the episode index), alternating the files so all
+    see the same machine load."""
     timers = {
-        "validate, every chunk (dqfd inspect)": lambda p: time_validate(p, True),
-        "validate, no frames (dqfd inspect --quick)": lambda p: time_validate(p, False),
+        "validate, every chunk (dqfd inspect)": lambda p: time_validate(p, frames=True),
+        "validate, no frames (dqfd inspect --quick)": lambda p: time_validate(p, quick=True),
         "read every episode (load_demos)": time_read,
     }
     times: dict[tuple[str, int], list[float]] = {}
@@ -204,25 +206,28 @@ def version_cost(files: dict[int, Path], rounds: int) -> None:
             for version, p in files.items():
                 times.setdefault((name, version), []).append(timer(p))
         print(f"  version round {r + 1}/{rounds} done", file=sys.stderr)
-    mb = {v: p.stat().st_size / 1e6 for v, p in files.items()}
+    sizes = ", ".join(f"version {v} {files[v].stat().st_size / 1e6:.1f} MB" for v in VERSIONS)
     print()
-    print(f"Format versions 1 (no checksums), 2 (Fletcher-32 on every chunk) and 3 (and a CRC-32 "
-          f"of every dataset and attribute set), the same episodes: {mb[1]:.1f}, {mb[2]:.1f} and "
-          f"{mb[3]:.1f} MB; median of {rounds}")  # fmt: skip
+    print(f"Format versions {', '.join(f'{v} ({w})' for v, w in ADDS.items())}, the same "
+          f"episodes: {sizes}; median of {rounds}")  # fmt: skip
     print()
-    print("| step | version 1, s | version 2, s | version 3, s | 2 / 1 | 3 / 2 |")
-    print("|---|---:|---:|---:|---:|---:|")
-    ratios: dict[int, list[float]] = {2: [], 3: []}
+    steps = [(b, b - 1) for b in VERSIONS[1:]]
+    print("| step | " + " | ".join(f"version {v}, s" for v in VERSIONS) + " | "
+          + " | ".join(f"{b} / {a}" for b, a in steps) + " |")  # fmt: skip
+    print("|---|" + "---:|" * (len(VERSIONS) + len(steps)))
+    ratios: dict[int, list[float]] = {b: [] for b, _ in steps}
     for name in timers:
-        a, b, c = (float(np.median(times[(name, v)])) for v in (1, 2, 3))
-        ratios[2].append(b / a)
-        ratios[3].append(c / b)
-        print(f"| {name} | {a:.2f} | {b:.2f} | {c:.2f} | {b / a:.3f}x | {c / b:.3f}x |")
+        t = {v: float(np.median(times[(name, v)])) for v in VERSIONS}
+        for b, a in steps:
+            ratios[b].append(t[b] / t[a])
+        print(f"| {name} | " + " | ".join(f"{t[v]:.2f}" for v in VERSIONS) + " | "
+              + " | ".join(f"{t[b] / t[a]:.3f}x" for b, a in steps) + " |")  # fmt: skip
     print()
-    print(f"headline: checksums cost {min(ratios[2]) - 1:+.1%} to {max(ratios[2]) - 1:+.1%} on "
-          f"reading (version 2 / 1), digests {min(ratios[3]) - 1:+.1%} to "
-          f"{max(ratios[3]) - 1:+.1%} more (version 3 / 2); dqfd inspect verifies "
-          f"{files[3].name} in {np.median(times[(next(iter(timers)), 3)]):.2f} s")  # fmt: skip
+    costs = "; ".join(f"{ADDS[b]} {min(r) - 1:+.1%} to {max(r) - 1:+.1%} (version {b} / {b - 1})"
+                      for b, r in ratios.items())  # fmt: skip
+    first = np.median(times[(next(iter(timers)), FORMAT_VERSION)])
+    print(f"headline: on reading, {costs}; dqfd inspect verifies "
+          f"{files[FORMAT_VERSION].name} in {first:.2f} s")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -39,7 +39,7 @@ import pygame  # noqa: E402
 from benchmarks.machine import describe  # noqa: E402
 from datasets.env import make_env, settings_for  # noqa: E402
 from datasets.episode import rollout  # noqa: E402
-from datasets.format import Episode  # noqa: E402
+from datasets.format import READABLE_VERSIONS, VERSION_ADDS, Episode  # noqa: E402
 from datasets.frames import pool_and_resize  # noqa: E402
 from datasets.writer import DemoWriter  # noqa: E402
 from recorder.display import Display, Hud  # noqa: E402
@@ -444,46 +444,49 @@ def bytes_per_step(game: str, policy: str, steps: int, keep_rgb: bool) -> float:
 
 
 def write_cost(game: str, steps: int, keep_rgb: bool, rounds: int = 7) -> dict[int, tuple]:
-    """Per format version (3, 2, 1): (median seconds to write one episode, bytes on disk per
-    step), the same scripted episode written into fresh files, the versions alternating."""
+    """Per format version: (median seconds to write one episode, bytes on disk per step), the
+    same scripted episode appended to fresh one-episode files, the versions alternating."""
     settings = settings_for(game)
     env = make_env(settings, keep_rgb=keep_rgb)
     ep = rollout(settings, make_scripted("breakout", env), 0, "policy:x", keep_rgb=keep_rgb,
                  max_steps=steps, env=env)  # fmt: skip
-    versions = (3, 2, 1)
-    times: dict[int, list[float]] = {v: [] for v in versions}
+    times: dict[int, list[float]] = {v: [] for v in READABLE_VERSIONS}
     size: dict[int, float] = {}
     with tempfile.TemporaryDirectory() as d:
         for r in range(rounds):
-            for version in versions:
+            for version in READABLE_VERSIONS[::-1]:
                 path = Path(d) / f"v{version}-{r}.h5"
                 with DemoWriter(path, settings, version=version) as writer:
+                    writer.write(ep)  # the first: a file as a recording session has one
                     t = time.perf_counter()
                     writer.write(ep)
                     times[version].append(time.perf_counter() - t)
-                size[version] = path.stat().st_size / ep.length
-    return {v: (float(np.median(times[v])), size[v]) for v in versions}
+                size[version] = path.stat().st_size / (2 * ep.length)
+    return {v: (float(np.median(times[v])), size[v]) for v in READABLE_VERSIONS}
 
 
 def print_write_cost() -> None:
     """The table of `write_cost` for grey frames and with rgb, and its headline ratios."""
-    print("| writing one episode (scripted Breakout) | version 1 ms | version 2 ms | version 3 ms "
-          "| 2 / 1 | 3 / 2 | bytes/step, 1 | bytes/step, 2 | bytes/step, 3 |")  # fmt: skip
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-    ratios: dict[int, list[float]] = {2: [], 3: []}
+    vs = READABLE_VERSIONS
+    print("| writing one episode (scripted Breakout) | "
+          + " | ".join(f"version {v} ms" for v in vs) + " | "
+          + " | ".join(f"{v} / {v - 1}" for v in vs[1:]) + " | "
+          + " | ".join(f"bytes/step, {v}" for v in vs) + " |")  # fmt: skip
+    print("|---|" + "---:|" * (3 * len(vs) - 1))
+    ratios: dict[int, list[float]] = {v: [] for v in vs[1:]}
     for keep_rgb, steps in ((False, 1000), (True, 500)):
         cost = write_cost("breakout", steps, keep_rgb)
-        (t1, b1), (t2, b2), (t3, b3) = cost[1], cost[2], cost[3]
-        ratios[2].append(t2 / t1)
-        ratios[3].append(t3 / t2)
+        for v in vs[1:]:
+            ratios[v].append(cost[v][0] / cost[v - 1][0])
         name = f"{steps} steps{', with rgb' if keep_rgb else ''}"
-        print(f"| {name} | {t1 * 1000:.1f} | {t2 * 1000:.1f} | {t3 * 1000:.1f} | {t2 / t1:.3f}x "
-              f"| {t3 / t2:.3f}x | {b1:,.0f} | {b2:,.0f} | {b3:,.0f} |")  # fmt: skip
-    for v, what, base in ((2, "Fletcher-32 checksums", 1), (3, "CRC-32 content digests", 2)):
-        print(f"{what} (format version {v}) cost {min(ratios[v]) - 1:+.1%} to "
-              f"{max(ratios[v]) - 1:+.1%} on writing an episode, against version {base} "
-              "in the same run (the writer thread's time; the game loop does not wait "
-              "for it).")  # fmt: skip
+        print(f"| {name} | " + " | ".join(f"{cost[v][0] * 1000:.1f}" for v in vs) + " | "
+              + " | ".join(f"{cost[v][0] / cost[v - 1][0]:.3f}x" for v in vs[1:]) + " | "
+              + " | ".join(f"{cost[v][1]:,.0f}" for v in vs) + " |")  # fmt: skip
+    for v in vs[1:]:
+        print(f"{VERSION_ADDS[v][0].upper()}{VERSION_ADDS[v][1:]} (format version {v}) cost "
+              f"{min(ratios[v]) - 1:+.1%} to {max(ratios[v]) - 1:+.1%} on writing an episode, "
+              f"against version {v - 1} in the same run (the writer thread's time; the game "
+              "loop does not wait for it).")  # fmt: skip
 
 
 def main() -> None:

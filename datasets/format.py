@@ -15,6 +15,10 @@ READABLE_VERSIONS = (1, 2, 3, 4)  # 1: no checksums, small columns contiguous; 2
 # 3: and a CRC-32 of every dataset's decoded rows and of the attributes (datasets/digests.py),
 # which also covers the chunk index that Fletcher-32 does not; 4: and a root dataset `index`
 # with one row per episode (its attributes, dataset shapes and digests: datasets/index.py)
+# what each version adds to the one before it, in a few words (benchmarks name the versions so)
+VERSION_ADDS = {1: "no checksums", 2: "Fletcher-32 checksums", 3: "CRC-32 content digests",
+                4: "the episode index"}  # fmt: skip
+assert tuple(VERSION_ADDS) == READABLE_VERSIONS
 EPISODE_PREFIX = "episode_"
 
 # Per-step datasets of an episode group and their dtypes. `observations` (and `rgb`) have
