@@ -38,6 +38,7 @@ BENCHMARKS: dict[str, tuple[str, list[str], list[str]]] = {
     "load": ("bench_load", [], ["--transitions", "20000", "--rounds", "1"]),
     "checkpoint": ("bench_checkpoint", [], ["--transitions", "20000"]),
     "recorder": ("bench_recorder", [], ["--steps", "300"]),
+    "episode_rate": ("bench_episode_rate", [], ["--seconds", "3"]),
     "import": ("bench_import", [], ["--rows", "401"]),
     "ray_grid": ("bench_ray_grid", ["--seeds", "4"], ["--seeds", "1", "--rounds", "1"]),
 }
