@@ -137,6 +137,8 @@ def _machine(folder: Path) -> str:
     before it was recorded say so rather than borrow this machine's)."""
     seen: dict[str, None] = {}
     for cfg in sorted(folder.glob(f"*/{RunFiles.CONFIG}")):
+        if not done_file(cfg.parent).exists():  # a run still going is not in the tables
+            continue
         meta = json.loads(cfg.read_text())
         cpu = meta.get("cpu", "CPU not recorded")
         seen[f"{meta.get('machine', '?')} ({cpu}), torch {meta.get('torch', '?')}"] = None
