@@ -160,6 +160,15 @@ def read_index(d: h5py.Dataset) -> tuple[list[IndexRow], list[tuple[str | None, 
     return rows, problems
 
 
+def _one_side(key: str, row: Mapping[str, Any], group: Mapping[str, Any], noun: str) -> str | None:
+    """Where `key` is only on one side, which; None when both have it."""
+    if key not in group:
+        return f"{noun}{key} in the index, not in the group"
+    if key not in row:
+        return f"{noun}{key} in the group, not in the index"
+    return None
+
+
 def attr_differences(row_attrs: Mapping[str, Any], attrs: Mapping[str, Any]) -> list[str]:
     """How a row's attributes differ from a group's (each attribute by name); empty when they
     agree."""
@@ -168,10 +177,8 @@ def attr_differences(row_attrs: Mapping[str, Any], attrs: Mapping[str, Any]) -> 
         return []
     out = []
     for key in sorted(set(plain) | set(row_attrs)):
-        if key not in plain:
-            out.append(f"{key} in the index, not in the group")
-        elif key not in row_attrs:
-            out.append(f"{key} in the group, not in the index")
+        if (one_side := _one_side(key, row_attrs, plain, "")) is not None:
+            out.append(one_side)
         elif json.dumps(plain[key], default=repr) != json.dumps(row_attrs[key], default=repr):
             out.append(f"{key} {_short(row_attrs[key])} in the index, {_short(plain[key])} in "
                        "the group")  # fmt: skip
@@ -184,10 +191,8 @@ def dataset_differences(
     """How a row's datasets differ from a group's; empty when they agree."""
     out = []
     for key in sorted(set(facts) | set(row_facts)):
-        if key not in facts:
-            out.append(f"dataset {key} in the index, not in the group")
-        elif key not in row_facts:
-            out.append(f"dataset {key} in the group, not in the index")
+        if (one_side := _one_side(key, row_facts, facts, "dataset ")) is not None:
+            out.append(one_side)
         elif facts[key] != row_facts[key]:
             a, b = row_facts[key], facts[key]
             what = [n for n in ("shape", "dtype", "fletcher32", "crc32")
