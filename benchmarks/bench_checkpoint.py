@@ -32,6 +32,10 @@ from dqfd.replay import PrioritizedReplay
 from dqfd.train import read_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
+# what torch's restricted unpickler needs to rebuild pickled numpy arrays (the baseline only)
+NUMPY_GLOBALS = [np._core.multiarray._reconstruct, np.ndarray, np.dtype,
+                 *{type(np.dtype(t)) for t in (np.uint8, np.int32, np.int64, np.float32,
+                                               np.float64, np.bool_)}]  # fmt: skip
 
 METHODS = {
     "pickled arrays": "torch.save of the state with numpy arrays, torch.load",
@@ -67,7 +71,10 @@ def worker(method: str, n: int, seed: int, path: Path) -> dict:
     if method == "tensors (dqfd)":
         replay.load_state_dict(as_arrays(read_checkpoint(path)["replay"]))
     else:
-        replay.load_state_dict(torch.load(path, weights_only=False)["replay"])
+        # the baseline's pickled arrays: numpy's reconstructors allowed, as a reader of such
+        # files would have to (dqfd's own files need none)
+        with torch.serialization.safe_globals(NUMPY_GLOBALS):
+            replay.load_state_dict(torch.load(path, weights_only=True)["replay"])
     load_s = time.perf_counter() - t0
     return {
         "buffer_bytes": replay.nbytes,

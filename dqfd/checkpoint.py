@@ -8,12 +8,21 @@ loads, and the damage lands in whatever tensor held those bytes. Here every file
 and checked against its CRCs before it replaces the previous one, and again before it is
 loaded; a training state whose network or optimizer holds NaN or infinity is refused on load
 and never written over a good checkpoint.
+
+Loading never runs code from the file. A torch.save archive is a pickle, and unpickling an
+object with a `__reduce__` calls whatever it names (`os.system`, ...). Every payload here holds
+only tensors and plain values (dicts, lists, str, int, float, bool, None), so files are read
+with `torch.load(weights_only=True)`, torch's restricted unpickler, which builds those and
+nothing else: a file naming any other Python object is refused before the object is built
+(docs/sharing.md says what a shared run may hold).
 """
 
 from __future__ import annotations
 
 import io
 import os
+import pickle
+import re
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -141,12 +150,25 @@ def load_verified(
         raise CheckpointError(f"{p}: no such {kind}")
     verify_file(p, kind)
     try:
-        data = torch.load(p, map_location="cpu", weights_only=False, mmap=True)
+        data = torch.load(p, map_location="cpu", weights_only=True, mmap=True)
+    except pickle.UnpicklingError as e:  # names a Python object: refused before it is built
+        raise CheckpointError(f"{p}: {not_plain(e)}") from None
     except Exception as e:  # a foreign file that happens to be a valid zip
-        raise CheckpointError(f"{p}: not a readable {kind} ({type(e).__name__}: {e})") from None
+        first = (str(e).splitlines() or [""])[0]
+        raise CheckpointError(f"{p}: not a readable {kind} ({type(e).__name__}: {first})") from None
     if not isinstance(data, dict) or data.get("format") not in formats:
         raise CheckpointError(f"{p}: not a dqfd {description}")
     return data
+
+
+def not_plain(error: pickle.UnpicklingError) -> str:
+    """Why torch's restricted unpickler refused a file, in one line."""
+    found = re.search(r"GLOBAL (\S+)", str(error))
+    what = f"the Python object {found.group(1)}" if found else "a Python object"
+    return (
+        f"not a plain dqfd file: it holds {what}, not only tensors and plain values, and is "
+        "refused without loading it (a file that names Python objects can run code)"
+    )
 
 
 def require_finite(state: Any, path: str | os.PathLike, what: str) -> None:

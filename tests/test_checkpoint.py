@@ -96,7 +96,7 @@ def test_a_damaged_model_is_not_evaluated(run: Path) -> None:
 
 def test_a_state_that_is_not_finite_is_not_resumed(run: Path) -> None:
     ck = run / "checkpoint.pt"
-    data = torch.load(ck, weights_only=False)
+    data = torch.load(ck, weights_only=True)
     state = data["agent"]["optimizer"]["state"]
     first = next(iter(state.values()))
     first["exp_avg_sq"].view(-1)[3] = float("nan")  # a well-formed file, a diverged run

@@ -309,7 +309,7 @@ def edit_model(change: Callable[[dict], None], name: str = "model.pt") -> Callab
         import torch
 
         path = run_dir / name
-        data = torch.load(path, weights_only=False)
+        data = torch.load(path, weights_only=True)
         change(data)
         torch.save(data, path)
         return path

@@ -25,7 +25,7 @@ def demos(tmp_path_factory) -> Path:
 
 
 def online(run: Path) -> dict[str, torch.Tensor]:
-    return torch.load(run / "checkpoint.pt", weights_only=False)["agent"]["online"]
+    return torch.load(run / "checkpoint.pt", weights_only=True)["agent"]["online"]
 
 
 def test_evaluations_follow_the_schedule_and_leave_training_unchanged(demos, tmp_path):

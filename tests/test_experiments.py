@@ -197,7 +197,7 @@ def test_job_interrupted_by_sigint_resumes_only_a_run_of_its_own_config(
     fresh = run_job(tmp_path / "fresh", spec)
     for k in ("eval_scores", "updates", "steps", "episodes"):
         assert done[k] == fresh[k]
-    a, b = (torch.load(d / "model.pt", weights_only=False)["online"]
+    a, b = (torch.load(d / "model.pt", weights_only=True)["online"]
             for d in (out, tmp_path / "fresh"))  # fmt: skip
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert "resumed_with" not in json.loads((out / "config.json").read_text())

@@ -29,7 +29,7 @@ def test_the_files_keep_their_keys(tmp_path):
     run = tiny_cartpole_run(tmp_path, steps=5)
     ck = read_checkpoint(run / "checkpoint.pt")
     assert list(ck) == CHECKPOINT_KEYS and (ck["format"], ck["version"]) == ("dqfd-checkpoint", 1)
-    model = torch.load(run / "model.pt", weights_only=False)
+    model = torch.load(run / "model.pt", weights_only=True)
     assert list(model) == MODEL_KEYS and model["format"] == "dqfd-model"
     assert list(read_model(run / "model.pt")) == MODEL_KEYS
     assert (model["updates"], model["steps"]) == (10, 5)

@@ -235,8 +235,8 @@ def test_atari_bf16_resume_is_bit_exact(tmp_path):
     assert cut.interrupted
     done = resume(tmp_path / "cut", progress=False)
     assert (done.updates, done.steps) == (full.updates, full.steps) == (20, 12)
-    a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=False)["agent"]
-    b = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=False)["agent"]
+    a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)["agent"]
+    b = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)["agent"]
     for part in ("online", "target"):
         assert all(torch.equal(a[part][k], b[part][k]) for k in a[part])
     assert done.returns == full.returns

@@ -96,7 +96,7 @@ def assert_same_runs(a: Path, b: Path, runs: list[str]) -> None:
         for k in ("eval_scores", "updates", "steps", "episodes"):
             assert da[k] == db[k], (r, k)
         assert (a / r / "episodes.csv").read_text() == (b / r / "episodes.csv").read_text(), r
-        wa, wb = (torch.load(root / r / "model.pt", weights_only=False)["online"]
+        wa, wb = (torch.load(root / r / "model.pt", weights_only=True)["online"]
                   for root in (a, b))  # fmt: skip
         assert wa.keys() == wb.keys()
         for k in wa:

@@ -30,7 +30,7 @@ def cartpole_demos(tmp_path_factory) -> Path:
 
 
 def weights(run: Path) -> dict[str, torch.Tensor]:
-    ck = torch.load(run / "checkpoint.pt", weights_only=False)
+    ck = torch.load(run / "checkpoint.pt", weights_only=True)
     return {**{f"o.{k}": v for k, v in ck["agent"]["online"].items()},
             **{f"t.{k}": v for k, v in ck["agent"]["target"].items()}}  # fmt: skip
 
@@ -96,7 +96,7 @@ def test_resume_can_extend_steps_and_beta_goes_on_from_where_it_was(cartpole_dem
     meta = json.loads((run / "config.json").read_text())
     assert meta["config"]["steps"] == 200
     assert meta["resumed_with"] == [{"update": 100, "step": 60, "steps": 200}]
-    assert torch.load(run / "checkpoint.pt", weights_only=False)["config"]["steps"] == 200
+    assert torch.load(run / "checkpoint.pt", weights_only=True)["config"]["steps"] == 200
     again = resume(run, progress=False)  # finished: nothing more to do
     assert (again.updates, again.steps) == (240, 200)
 
@@ -111,7 +111,7 @@ def test_an_extension_survives_a_crash_before_its_first_checkpoint(cartpole_demo
 
     with pytest.raises(RuntimeError, match="power cut"):
         resume(run, progress=False, hook=crash, changes={"steps": 200})
-    ck = torch.load(run / "checkpoint.pt", weights_only=False)
+    ck = torch.load(run / "checkpoint.pt", weights_only=True)
     assert ck["config"]["steps"] == 120 and ck["agent"]["updates"] == 100  # nothing saved
     assert json.loads((run / "config.json").read_text())["config"]["steps"] == 200
     done = resume(run, progress=False)  # the recorded extension still applies
@@ -225,7 +225,7 @@ def test_atari_frames_train_and_evaluate(atari_demos, tmp_path):
     # the buffer is saved as tensors, byte for byte: pickled arrays took 1.5x the disk and
     # several copies of the buffer in memory
     path = tmp_path / "atari" / "checkpoint.pt"
-    ck = torch.load(path, weights_only=False)
+    ck = torch.load(path, weights_only=True)
     arrays = {k: v for k, v in ck["replay"].items() if isinstance(v, torch.Tensor | np.ndarray)}
     assert arrays and all(isinstance(v, torch.Tensor) for v in arrays.values())
     assert ck["replay"]["frames"].shape[1:] == (84, 84)
