@@ -11,6 +11,11 @@ sample at a time; the numpy backend calls the same function on whole arrays.
   the largest weight any sampleable transition could get (the smallest P in the tree). Any
   common scale of P cancels, so the compiled sampler passes leaves instead of probabilities.
 
+The numpy backend applies `leaf` and `weight` element by element (`elementwise`), so every
+power is the C library's `pow`, as in the compiled loops: numpy's own array power picks a SIMD
+kernel by CPU (on AVX-512 one that differs from `pow` in the last bit for some inputs), which
+made the same replay's priorities differ by one ULP between CPUs.
+
 `Priorities` owns the `SumTree` and reaches it through its public interface only.
 """
 
@@ -38,16 +43,26 @@ def priority(td: Any, is_demo: Any, eps_demo: float, eps_agent: float) -> Any:
     return np.abs(td) + (is_demo * eps_demo + (1 - is_demo) * eps_agent)
 
 
-def leaf(p: Any, alpha: float) -> Any:
-    """The sum tree's value for priority p: p^alpha; scalars or arrays."""
+def leaf(p: float, alpha: float) -> float:
+    """The sum tree's value for priority p: p^alpha (one value; `leaves` for arrays)."""
     return p**alpha
 
 
-def weight(p_min: Any, p: Any, beta: float) -> Any:
-    """Importance weight (P_min / P)^beta, i.e. (N P)^-beta / max_j (N P_j)^-beta."""
+def weight(p_min: float, p: float, beta: float) -> float:
+    """Importance weight (P_min / P)^beta, i.e. (N P)^-beta / max_j (N P_j)^-beta (one value;
+    `weights` for arrays)."""
     return (p_min / p) ** beta
 
 
+def elementwise(rule: Any, n_args: int) -> Any:
+    """`rule` over float64 arrays, one element at a time with Python floats (whose ** is the C
+    library's pow on every CPU); the result as a float64 array."""
+    ufunc = np.frompyfunc(rule, n_args, 1)
+    return lambda *args: np.asarray(ufunc(*args), dtype=np.float64)
+
+
+leaves = elementwise(leaf, 2)
+weights = elementwise(weight, 3)
 priority_jit = jit(priority)
 leaf_jit = jit(leaf)
 weight_jit = jit(weight)
@@ -189,7 +204,7 @@ class Priorities:
             fl, slots, td_errors = fl[ready], slots[ready], td_errors[ready]
         p = priority(td_errors, (fl & demo) != 0, self.eps_demo, self.eps_agent)
         self.max_priority = max(self.max_priority, float(p.max()))
-        tree.set(slots, leaf(p, self.alpha), validate=False)
+        tree.set(slots, leaves(p, self.alpha), validate=False)
 
     # ----------------------------------------------------------------- sampling
     def sample(
@@ -206,7 +221,7 @@ class Priorities:
             return g, w
         total = tree.total
         slots = tree.find(u * total)
-        return slots, weight(tree.min / total, tree.get(slots) / total, float(beta))
+        return slots, weights(tree.min / total, tree.get(slots) / total, float(beta))
 
     def sample_split(
         self, rng: np.random.Generator, batch_size: int, demo_count: int, split: int, beta: float
@@ -244,4 +259,4 @@ class Priorities:
             cands.append(k / b * tree.min_range(0, d) / s_demo)
         if k < b:
             cands.append((b - k) / b * tree.min_range(d, tree.size) / s_agent)
-        return slots, weight(min(cands), prob, float(beta))
+        return slots, weights(min(cands), prob, float(beta))

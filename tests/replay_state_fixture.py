@@ -5,6 +5,11 @@
 
     PYTHONPATH=<a checkout of 615d252> python tests/replay_state_fixture.py tests/data
 
+The numpy file was written again (2026-12-24) the same way under the AVX2-only emulation
+(`ONEDNN_MAX_CPU_ISA=AVX2 ATEN_CPU_CAPABILITY=avx2 NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL"`):
+615d252's numpy backend used numpy's array power, whose SIMD kernel differs by CPU, and the
+first file (written on an AVX-512 CPU) held 2 leaves one ULP from the C library's `pow`, which
+today's numpy backend uses on every CPU (`dqfd/priorities.py`). Its batches were unchanged.
 `test_replay_split.py` checks that today's replay gives the same state for the same scenario,
 loads the old state and continues with the same batches.
 """

@@ -14,10 +14,12 @@ from dqfd.priorities import (
     Priorities,
     leaf,
     leaf_jit,
+    leaves,
     priority,
     priority_jit,
     weight,
     weight_jit,
+    weights,
 )
 from dqfd.sumtree import HAVE_NUMBA, find_jit, top_jit
 
@@ -27,7 +29,6 @@ BACKENDS = [
 ]
 needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
 DEMO, LIVE = 4, 16  # flag bits, as the replay's records use them
-ULPS = 5e-16  # two units in the last place of a float64
 
 
 def filled(backend: str, alpha: float, p: np.ndarray, demo: np.ndarray) -> Priorities:
@@ -52,8 +53,21 @@ def test_priority_rule_by_hand() -> None:
     for eps_d, eps_a in ((1.0, 0.001), (0.3, 1e-6), (0.0, 0.0), (7.5, 2.25)):
         want = np.abs(td) + np.where(demo, eps_d, eps_a)
         np.testing.assert_array_equal(priority(td, demo, eps_d, eps_a), want)
-    assert leaf(4.0, 0.5) == 2.0 and leaf(np.array([8.0]), 1 / 3)[0] == pytest.approx(2.0)
+    assert leaf(4.0, 0.5) == 2.0 and leaves(np.array([8.0]), 1 / 3)[0] == pytest.approx(2.0)
     assert weight(0.1, 0.4, 0.5) == pytest.approx(0.5) and weight(0.2, 0.2, 0.7) == 1.0
+    w = weights(0.1, np.array([0.4, 0.1]), 0.5)
+    assert w.dtype == np.float64 and w.tolist() == [pytest.approx(0.5), 1.0]
+
+
+def test_array_powers_are_the_c_librarys_on_every_cpu() -> None:
+    """The numpy backend's powers are those of Python's float ** (the C library's pow), bit for
+    bit: numpy's array power differs from it in the last bit on AVX-512 CPUs, and a replay
+    state computed on one CPU must equal the same state computed on another."""
+    rng = np.random.default_rng(3)
+    p = np.abs(rng.normal(size=2000)) * 10.0 ** rng.integers(-6, 4, 2000) + 0.001
+    got = leaves(p, 0.4)
+    assert got.tolist() == [float(x) ** 0.4 for x in p]
+    assert weights(p.min(), p, 0.6).tolist() == [(float(p.min()) / float(x)) ** 0.6 for x in p]
 
 
 @needs_numba
@@ -62,10 +76,10 @@ def test_compiled_rules_are_the_same_functions() -> None:
     td, demo = rng.normal(size=200), rng.random(200) < 0.5
     p = priority(td, demo, 1.0, 0.001)
     assert [priority_jit(t, bool(d), 1.0, 0.001) for t, d in zip(td, demo, strict=True)] == list(p)
-    # Powers: numba's scalar pow and numpy's (vectorized) array power may differ in the last bit.
-    np.testing.assert_allclose([leaf_jit(x, 0.4) for x in p], leaf(p, 0.4), rtol=ULPS, atol=0)
-    w = weight(p.min(), p, 0.6)
-    np.testing.assert_allclose([weight_jit(p.min(), x, 0.6) for x in p], w, rtol=ULPS, atol=0)
+    # Powers: numba's pow and the numpy backend's are both the C library's, bit for bit.
+    assert [leaf_jit(x, 0.4) for x in p] == leaves(p, 0.4).tolist()
+    w = weights(p.min(), p, 0.6)
+    assert [weight_jit(p.min(), x, 0.6) for x in p] == w.tolist()
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -215,7 +229,7 @@ def test_numba_and_numpy_paths_agree(alpha: float) -> None:
             pr.update(slots, r.normal(size=64) * 3, kinds, DEMO, LIVE)
         both[backend] = (pr.tree.leaves.copy(), pr.max_priority, out)
     (la, ma, oa), (lb, mb, ob) = both["numba"], both["numpy"]
-    np.testing.assert_allclose(la, lb, rtol=ULPS, atol=0)  # p^alpha: the last bit may differ
+    np.testing.assert_array_equal(la, lb)  # p^alpha: the C library's pow in both
     assert ma == mb  # p itself is exact
     for (sa, wa), (sb, wb) in zip(oa, ob, strict=True):
         np.testing.assert_array_equal(sa, sb)
