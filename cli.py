@@ -22,6 +22,7 @@ EXPECTED_ERRORS: tuple[type[BaseException], ...] = (
 
 
 INTERRUPTED = 130  # the exit status of a command stopped by Ctrl-C, as shells report it
+TERMINATED = 143  # and by SIGTERM (128 + 15), for the commands that catch it
 
 
 def _quiet_broken_pipe() -> None:
@@ -56,23 +57,55 @@ def one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
         except BrokenPipeError:
             _quiet_broken_pipe()
         except (DemoFileError, *EXPECTED_ERRORS) as e:
+            from datasets.text import escape_controls
+
             message = str(e).splitlines()[0] if str(e) else type(e).__name__
-            raise click.ClickException(message) from None
+            raise click.ClickException(escape_controls(message)) from None
 
     return wrapper
 
 
-def interrupt_exits(saved: Callable[[dict[str, Any]], str]) -> Callable[..., Any]:
-    """On Ctrl-C, print what `saved(kwargs)` says was kept and exit 130 (no traceback)."""
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the command is (as Ctrl-C is), so that its clean-up runs."""
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """While inside, SIGTERM raises Terminated in the main thread instead of ending the
+    process at once (which would leave a temporary output behind)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def raise_terminated(signum: int, frame: Any) -> None:
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def interrupt_exits(
+    saved: Callable[[dict[str, Any]], str], sigterm: bool = False
+) -> Callable[..., Any]:
+    """On Ctrl-C, print what `saved(kwargs)` says was kept and exit 130 (no traceback); with
+    `sigterm`, SIGTERM does the same and exits 143 (128 + its number), as shells report it."""
 
     def decorate(fn: Callable[..., Any]) -> Callable[..., Any]:
         @functools.wraps(fn)
         def wrapper(*args: Any, **kwargs: Any) -> Any:
             try:
-                return fn(*args, **kwargs)
-            except KeyboardInterrupt:
-                click.echo(f"interrupted: {saved(kwargs)}", err=True)
-                raise SystemExit(INTERRUPTED) from None
+                with _sigterm_interrupts() if sigterm else contextlib.nullcontext():
+                    return fn(*args, **kwargs)
+            except KeyboardInterrupt as e:
+                term = isinstance(e, Terminated)
+                click.echo(f"{'terminated' if term else 'interrupted'}: {saved(kwargs)}", err=True)
+                raise SystemExit(TERMINATED if term else INTERRUPTED) from None
 
         return wrapper
 
@@ -344,7 +377,7 @@ def _print_inspection(
     type=click.Path(dir_okay=False, path_type=str),
     help="Write episode --episode as .gif or .mp4.",
 )
-@click.option("--episode", type=int, default=None, help="Episode id for --video.")
+@click.option("--episode", type=click.IntRange(min=0), default=None, help="Episode id for --video.")
 @click.option(
     "--fps",
     type=FiniteRange(0.1, 240.0, "a frame rate from 0.1 to 240"),
@@ -358,6 +391,8 @@ def _print_inspection(
     "and rewards read).",
 )
 @click.option("--frames", is_flag=True, hidden=True, help="The default now; kept for old scripts.")
+@interrupt_exits(lambda kw: f"{kw['path']} is unchanged; no half-written --plot or --video is "
+                 "kept", sigterm=True)  # fmt: skip
 @one_line_errors
 def inspect(
     path: str,
@@ -400,10 +435,15 @@ def inspect(
     for out in (plot, video):
         if out is not None and _same_file(out, path):
             raise click.UsageError(f"{out} is the demo file itself; choose another output")
+    if plot is not None:
+        _check_path("--plot", plot, "plot")
     if video is not None:
         from datasets.media import check_video_path
 
-        check_video_path(video)  # a folder that cannot be written fails now, not after the work
+        try:  # a folder that cannot be written fails now, not after the work
+            check_video_path(video)
+        except ValueError as e:
+            raise click.ClickException(f"--video {_shown(str(e))}") from None
 
     err = _console(stderr=True, highlight=False)
     with _json_on_failure(path, as_json), DemoFile(path, strict=False) as demos:
@@ -434,9 +474,9 @@ def inspect(
             ids = [e.index for e in demos.episodes]
             if episode not in ids:
                 raise click.UsageError(
-                    f"{path}: no episode {episode} (ids {ids[0]}..{ids[-1]})"
+                    f"--episode {episode}: {path}: no episode {episode} (ids {ids[0]}..{ids[-1]})"
                     if ids
-                    else f"{path}: the file has no episodes"
+                    else f"--episode {episode}: {path}: the file has no episodes"
                 )
             written, count = write_video(demos, ids.index(episode), video, fps=fps)
             outputs["video"] = {"path": str(written), "episode": episode, "frames": count}
@@ -499,7 +539,7 @@ def _check_out(out: str, settings: Any) -> None:
 
     problem = check_output(out, settings)
     if problem is not None:
-        raise click.ClickException(f"--out {out}: {problem}")
+        raise click.ClickException(f"--out {_shown(out)}: {problem}")
 
 
 def _load_checkpoint_policy(path: str, settings: Any) -> Any:
@@ -810,7 +850,7 @@ def train(
 @click.option(
     "--video", type=click.Path(dir_okay=False), help="Write the first episode (.gif or .mp4)."
 )
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=click.IntRange(0, SEED_MAX), default=0, show_default=True)
 @click.option("--max-steps", type=click.IntRange(min=1), help="Cut each episode after N steps.")
 @click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda.")
 @one_line_errors
@@ -844,7 +884,11 @@ def eval_command(
 @click.argument("run_dir", type=click.Path(path_type=str))
 @click.option("--episodes", type=click.IntRange(min=1), help="Stop after N (default: at Esc).")
 @click.option(
-    "--seed", type=int, default=0, show_default=True, help="The games of dqfd eval --seed."
+    "--seed",
+    type=click.IntRange(0, SEED_MAX),
+    default=0,
+    show_default=True,
+    help="The games of dqfd eval --seed.",
 )
 @click.option(
     "--eps",
@@ -925,6 +969,27 @@ def _imported(out: str, indices: list[int]) -> None:
     click.echo(f"{out}: imported {len(indices)} episodes (ids {indices[0]}-{indices[-1]})")
 
 
+def _shown(text: str) -> str:
+    """A path or value from the command line as a message shows it: on one line, inert."""
+    from datasets.text import escape_controls
+
+    return escape_controls(text)
+
+
+def _check_path(option: str, path: str, what: str = "demo file") -> None:
+    """Refuse, naming `option`, an output path that cannot be written (a link, a FIFO, a
+    read-only file, a name with control characters: datasets.preflight.output_problem)."""
+    from datasets.preflight import output_problem
+
+    problem = output_problem(path, what)
+    if problem is not None:
+        raise click.ClickException(f"{option} {_shown(path)}: {problem}")
+
+
+def _unchanged(kw: dict[str, Any]) -> str:
+    return f"{kw['out']} is unchanged (an import changes it only when it completes)"
+
+
 @main.group(name="import")
 def import_group() -> None:
     """Import demonstrations from Atari-HEAD, the Atari Grand Challenge or Minari.
@@ -944,10 +1009,13 @@ def import_group() -> None:
     type=click.Path(exists=True, path_type=str),
     help="The trial's frames (folder or .tar.bz2) if not beside its label file (one PATH).",
 )
+@interrupt_exits(_unchanged, sigterm=True)
 @one_line_errors
 def import_atari_head(paths: tuple[str, ...], game: str, out: str, frames: str | None) -> None:
     """Import Atari-HEAD trials: each PATH is a trial's label .txt, .tar.bz2 or frame folder."""
     from datasets.importers.atari_head import import_trials
+
+    _check_path("--out", out)
 
     _imported(out, import_trials(paths, game, out, frames, _note, _report_episode))
 
@@ -956,11 +1024,14 @@ def import_atari_head(paths: tuple[str, ...], game: str, out: str, frames: str |
 @click.argument("path", type=click.Path(exists=True, path_type=str))
 @click.option("--game", required=True, help="ALE game, e.g. space_invaders, ms_pacman.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Demo file.")
+@interrupt_exits(_unchanged, sigterm=True)
 @one_line_errors
 def import_grand_challenge(path: str, game: str, out: str) -> None:
     """Import Grand Challenge trajectories: PATH is the dataset folder (holding trajectories/
     and screens/), a trajectories/<game>/ folder or one <n>.txt file."""
     from datasets.importers.grand_challenge import import_trajectories
+
+    _check_path("--out", out)
 
     _imported(out, import_trajectories(path, game, out, _note, _report_episode))
 
@@ -970,10 +1041,13 @@ def import_grand_challenge(path: str, game: str, out: str) -> None:
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Demo file.")
 @click.option("--root", type=click.Path(file_okay=False), help="Minari datasets folder.")
 @click.option("--game", help="Game or gymnasium id, for datasets not exported by dqfd.")
+@interrupt_exits(_unchanged, sigterm=True)
 @one_line_errors
 def import_minari_dataset(dataset_id: str, out: str, root: str | None, game: str | None) -> None:
     """Import a local Minari dataset DATASET_ID (e.g. dqfd/breakout-human-v0)."""
     from datasets.importers.minari_io import import_minari
+
+    _check_path("--out", out)
 
     _imported(out, import_minari(dataset_id, out, root, game, _report_episode))
 
@@ -991,6 +1065,8 @@ def export_group() -> None:
 @click.option("--author-email", help="Author contact (Minari metadata).")
 @click.option("--description", help="Dataset description (default: generated).")
 @click.option("--code-permalink", help="Link to the code that made the data.")
+@interrupt_exits(lambda kw: f"{kw['path']} is unchanged; no Minari dataset {kw['dataset_id']} "
+                 "was made (the partial one is removed)", sigterm=True)  # fmt: skip
 @one_line_errors
 def export_minari_dataset(
     path: str,

@@ -20,6 +20,7 @@ from datasets.reader import DemoFile
 VIDEO_SUFFIXES = (".gif", ".mp4")
 UPSCALE = 4  # 84x84 frames become 336x336
 BLOCK_ROWS = 256
+MEDIA_TEMP = "writing"  # videos and plots go to preflight.temp_path(path, MEDIA_TEMP) first
 FPS_RANGE = (0.1, 240.0)  # frames per second a video may play at (cli.py's --fps too)
 
 
@@ -30,7 +31,10 @@ def plot_summary(summary: dict[str, Any], path: str | os.PathLike) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from datasets.preflight import temp_path
+
     path = Path(path)
+    tmp = temp_path(path, MEDIA_TEMP)  # renamed to `path` once written
     rows = summary["episodes"]
     actions = summary["actions"]
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 7), constrained_layout=True)
@@ -49,13 +53,20 @@ def plot_summary(summary: dict[str, Any], path: str | os.PathLike) -> Path:
         ax2.set_ylabel("steps")
         ax2.set_title("actions")
         ax2.tick_params(axis="x", labelrotation=60)
-        fig.savefig(path, dpi=100)
+        fig.savefig(tmp, dpi=100, format=path.suffix.lstrip(".").lower() or "png")
+        os.replace(tmp, path)
     finally:
         plt.close(fig)
+        tmp.unlink(missing_ok=True)
     return path
 
 
 def _blocks(dataset: Any) -> Iterator[np.ndarray]:
+    from datasets.reader import storage_problem
+
+    problem = storage_problem(dataset)  # before a chunk is inflated
+    if problem is not None:
+        raise ValueError(f"{dataset.file.filename}: {dataset.name.lstrip('/')}: {problem}")
     for start in range(0, dataset.shape[0], BLOCK_ROWS):
         yield dataset[start : start + BLOCK_ROWS]
 
@@ -88,6 +99,11 @@ def check_video_path(path: str | os.PathLike) -> Path:
         raise ValueError(f"{path}: video must end in {' or '.join(VIDEO_SUFFIXES)}")
     if not path.parent.is_dir():
         raise ValueError(f"{path.parent}: no such folder for the video")
+    from datasets.preflight import output_problem
+
+    problem = output_problem(path, "video")  # a FIFO would block the open below
+    if problem is not None and "not writable" not in problem:  # that one: the open says why
+        raise ValueError(f"{path}: {problem}")
     existed = path.exists()
     try:
         with open(path, "ab"):
@@ -110,6 +126,8 @@ def write_frames(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: flo
     """Write frames, grey (H, W) or RGB (H, W, 3) uint8, as a GIF (Pillow) or an MP4 (needs
     imageio-ffmpeg), by the path's suffix; returns how many. A failed write leaves no file and
     raises ValueError naming the path."""
+    from datasets.preflight import remove_stale, temp_path, temp_prefix
+
     path = check_video_path(path)
     fps = check_fps(fps)
     mp4 = path.suffix.lower() == ".mp4"
@@ -118,11 +136,16 @@ def write_frames(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: flo
             import imageio_ffmpeg  # noqa: F401
         except ImportError as e:
             raise ValueError("MP4 needs the imageio-ffmpeg package; write a .gif instead") from e
+    remove_stale(path.parent, temp_prefix(path, MEDIA_TEMP))  # left by a killed write
+    tmp = temp_path(path, MEDIA_TEMP)  # renamed to `path` once whole: never a half video there
     try:
-        return (_write_mp4 if mp4 else _write_gif)(path, iter(frames), fps)
+        count = (_write_mp4 if mp4 else _write_gif)(tmp, iter(frames), fps)
+        os.replace(tmp, path)
+        return count
     except (OSError, RuntimeError) as e:
-        path.unlink(missing_ok=True)
         raise ValueError(f"{path}: cannot write the video ({str(e).splitlines()[0]})") from None
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _write_mp4(path: Path, frames: Iterator[np.ndarray], fps: float) -> int:

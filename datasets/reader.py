@@ -82,6 +82,58 @@ def read_attrs(obj: h5py.Group | h5py.Dataset) -> tuple[dict[str, Any], dict[str
     return good, bad
 
 
+# The largest chunk read: HDF5 inflates a whole chunk to read any row of it. The writer's are at
+# most 4 MB (a column's 2^20 int32 steps); a chunk declared larger (up to HDF5's 4 GB, from a
+# few kB on disk) is refused before it is inflated.
+MAX_CHUNK_BYTES = 16 * 2**20
+
+
+def storage_problem(d: h5py.Dataset) -> str | None:
+    """What makes reading dataset `d` unsafe, in one line, from its metadata alone: chunks that
+    would inflate beyond MAX_CHUNK_BYTES each, or rows it declares without the chunks that hold
+    them (10^12 declared elements in a file of kB: reading them would take the memory and time
+    of their declared size, for fill values). None for a dataset as the writer makes them."""
+    itemsize = d.dtype.itemsize
+    if d.chunks is not None:
+        chunk = int(np.prod(d.chunks, dtype=np.int64)) * itemsize
+        if chunk > MAX_CHUNK_BYTES:
+            return (f"chunks of {chunk / 2**20:.4g} MiB, beyond the {MAX_CHUNK_BYTES // 2**20} "
+                    "MiB this tool inflates at once (a decompression bomb?)")  # fmt: skip
+        slots = 1
+        for n, c in zip(d.shape, d.chunks, strict=True):
+            slots *= -(-n // c)
+        try:
+            stored = d.id.get_num_chunks()
+        except (AttributeError, RuntimeError, OSError, ValueError):
+            return None
+        if stored < slots:
+            return (f"declares shape {d.shape} ({d.size:,} values) but holds {stored:,} of its "
+                    f"{slots:,} chunks")  # fmt: skip
+        return None
+    try:
+        stored = d.id.get_storage_size()
+    except (RuntimeError, OSError, ValueError):
+        return None
+    if d.size and stored < d.size * itemsize:
+        return f"declares shape {d.shape} ({d.size:,} values) but holds {stored:,} bytes of them"
+    return None
+
+
+def read_refusal(datasets: dict[str, h5py.Dataset], where: str) -> str | None:
+    """Why the datasets `{name: dataset}` should not be read whole into memory: the first
+    one's storage_problem, or their total size beyond the memory available (`where` names
+    them, "episode_3"); None when they can be read."""
+    from datasets.preflight import memory_problem
+
+    for name, d in datasets.items():
+        problem = storage_problem(d)
+        if problem is not None:
+            return f"{where}: {name}: {problem}"
+    need = sum(d.size * d.dtype.itemsize for d in datasets.values())
+    problem = memory_problem(need, "reading it")
+    return None if problem is None else f"{where}: {problem}"
+
+
 @lru_cache(maxsize=64)
 def _settings(text: str) -> EnvSettings:
     """Parsed settings, once per distinct text (every episode of a file has the same)."""
@@ -95,6 +147,10 @@ def open_h5(path: str | os.PathLike) -> h5py.File:
         raise DemoFileError(f"{p}: no such file")
     if p.is_dir():
         raise DemoFileError(f"{p}: is a directory, not a demo file")
+    if not p.is_file():  # a FIFO would block the read until someone writes to it
+        from datasets.preflight import output_problem
+
+        raise DemoFileError(f"{p}: {output_problem(p) or 'not a regular file'}")
     if p.stat().st_size == 0:
         raise DemoFileError(f"{p}: empty file")
     if not h5py.is_hdf5(p):
@@ -372,12 +428,20 @@ class DemoFile:
                 raise DemoFileError(f"{self.path}: {info.name}: index: the row differs from the "
                                     f"group ({'; '.join(differ)})")  # fmt: skip
         names = [*STEP_FIELDS, "observations", *(["rgb"] if rgb and "rgb" in g else [])]
-        data = {}
+        sets = {}
         for name in names:
             try:
-                d = g[name]
-                data[name] = d[()]
+                sets[name] = g[name]
             except (KeyError, OSError, RuntimeError) as e:
+                raise DemoFileError(f"{self.path}: {info.name}: {name}: cannot be read: {e}") from e
+        refusal = read_refusal(sets, info.name)  # before anything is allocated
+        if refusal is not None:
+            raise DemoFileError(f"{self.path}: {refusal}")
+        data = {}
+        for name, d in sets.items():
+            try:
+                data[name] = d[()]
+            except (OSError, RuntimeError) as e:
                 raise DemoFileError(f"{self.path}: {info.name}: {name}: cannot be read: {e}") from e
             if self.digests:
                 computed = data_digest(data[name])

@@ -56,7 +56,15 @@ from datasets.index import (
     dataset_differences,
     group_facts,
 )
-from datasets.reader import DemoFile, DemoFileError, read_attrs
+from datasets.preflight import memory_problem
+from datasets.reader import (
+    MAX_CHUNK_BYTES,
+    DemoFile,
+    DemoFileError,
+    read_attrs,
+    read_refusal,
+    storage_problem,
+)
 from datasets.text import escape_controls
 
 # Attributes every episode group must carry, and those the writer adds that a reader can do
@@ -252,11 +260,20 @@ class RowDataset:
         self.attrs = {} if facts.crc32 is None else {DATA_DIGEST: facts.crc32}
 
     def __getitem__(self, key: tuple) -> np.ndarray:
-        out = np.empty(self.shape, self.dtype)
         try:
             d = h5py.h5d.open(self._file.id, self._path)
+        except (KeyError, ValueError, TypeError) as e:  # missing
+            raise OSError(f"does not match its index row ({read_error(e)})") from e
+        if d.shape != tuple(self.shape):  # h5py reads into `out` whatever the dataset's shape
+            raise OSError(f"does not match its index row (shape {d.shape}, the row says "
+                          f"{tuple(self.shape)})")  # fmt: skip
+        refusal = read_refusal({"": h5py.Dataset(d)}, "it")  # before the row's shape is taken
+        if refusal is not None:
+            raise OSError(refusal.removeprefix("it: : ").removeprefix("it: "))
+        out = np.empty(self.shape, self.dtype)
+        try:
             d.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
-        except (KeyError, ValueError, TypeError) as e:  # missing, or another shape or type
+        except (KeyError, ValueError, TypeError) as e:  # another shape or type
             raise OSError(f"does not match its index row ({read_error(e)})") from e
         return out
 
@@ -305,6 +322,9 @@ class _Screen:
                 rows.append(row)
         lengths = np.array([r.attrs["length"] for r in rows], dtype=np.int64)
         starts = np.concatenate([[0], np.cumsum(lengths)])
+        need = int(starts[-1]) * sum(np.dtype(STEP_FIELDS[k]).itemsize for k in QUICK_COLUMNS)
+        if memory_problem(need, "") is not None:
+            return set()  # each episode's own check names what cannot be read
         columns = {key: np.empty(int(starts[-1]), STEP_FIELDS[key]) for key in QUICK_COLUMNS}
         good = np.ones(len(rows), bool)
         file_id = self.demos.h5.id
@@ -313,6 +333,8 @@ class _Screen:
                 part = out[starts[k] : starts[k + 1]]
                 try:
                     d = h5py.h5d.open(file_id, f"{row.episode}/{key}".encode())
+                    if d.shape != part.shape:  # a read into `part` would run past its end
+                        raise ValueError("not the shape its row says")
                     d.read(h5py.h5s.ALL, h5py.h5s.ALL, part)
                 except (KeyError, OSError, RuntimeError, ValueError, TypeError):
                     good[k] = False  # the episode's own check names it
@@ -618,6 +640,8 @@ class _Checker:
             if not isinstance(d, DATASETS):
                 self.add(name, key, "dataset missing" if d is None else "is a group, not a dataset")
                 continue
+            if self.unsafe(name, key, d):
+                continue
             if d.ndim != 1:
                 self.add(name, key, f"shape {d.shape}, expected one value per step")
                 continue
@@ -632,7 +656,7 @@ class _Checker:
         obs = g.get("observations")
         if not isinstance(obs, DATASETS):
             self.add(name, "observations", "dataset missing" if obs is None else "is a group")
-        else:
+        elif not self.unsafe(name, "observations", obs):
             if settings.kind == "atari":
                 want_dtype = ATARI_OBS_DTYPE
                 ok_shape = obs.ndim == 3 and obs.shape[1:] == (settings.frame_size,) * 2
@@ -652,7 +676,7 @@ class _Checker:
         if rgb is not None:
             if not isinstance(rgb, DATASETS):
                 self.add(name, "rgb", "is a group, not a dataset")
-            else:
+            elif not self.unsafe(name, "rgb", rgb):
                 self.checksum(name, "rgb", rgb)
                 if rgb.dtype != RGB_DTYPE:
                     self.add(name, "rgb", f"dtype {rgb.dtype}, expected {RGB_DTYPE}")
@@ -694,6 +718,13 @@ class _Checker:
                 self.data_digest(name, key, frame_sets[key], None)
         return n, good
 
+    def unsafe(self, name: str, key: str, d: Any) -> bool:
+        """Whether dataset `key` must not be read (reported: reader.storage_problem)."""
+        problem = storage_problem(d) if isinstance(d, h5py.Dataset) else None
+        if problem is not None:
+            self.add(name, key, problem)
+        return problem is not None
+
     def checksum(self, name: str, key: str, d: h5py.Dataset) -> None:
         """A version 2 dataset should carry the Fletcher-32 filter (one written by other tools
         may not: it reads, but damage to it cannot be detected)."""
@@ -704,7 +735,8 @@ class _Checker:
         """Read every chunk of the frame dataset `key`: report the chunks that cannot be read
         (a checksum or decompression failure) and non-finite vector observations."""
         rows = max(1, d.chunks[0] if d.chunks else d.shape[0])
-        step = rows * FRAME_BLOCK_CHUNKS
+        chunk_bytes = rows * max(1, int(np.prod(d.shape[1:], dtype=np.int64))) * d.dtype.itemsize
+        step = rows * max(1, min(FRAME_BLOCK_CHUNKS, MAX_CHUNK_BYTES // max(1, chunk_bytes)))
         bad: list[tuple[int, str]] = []
         non_finite = None
         crc = 0  # of the rows read so far, in order
@@ -738,7 +770,13 @@ class _Checker:
     def values(self, name: str, g: h5py.Group, n: int, good: set[str]) -> None:
         """Check the per-step values of the columns whose dtype and length are right."""
         cols = {}
-        for key in sorted(good.intersection(QUICK_COLUMNS) if self.rows else good):
+        keys = sorted(good.intersection(QUICK_COLUMNS) if self.rows else good)
+        if not self.rows:  # (quick=True: each RowDataset read checks itself)
+            refusal = read_refusal({k: self.columns[k] for k in keys}, name)
+            if refusal is not None:
+                self.add(name, keys[0], refusal.removeprefix(f"{name}: "))
+                return
+        for key in keys:
             try:
                 cols[key] = self.columns[key][()]
             except (OSError, RuntimeError) as e:

@@ -211,6 +211,10 @@ def check_episode(ep: Episode, settings: EnvSettings) -> None:
             raise ValueError(f"{name} has {len(getattr(ep, name))} rows, expected {n}")
     if not np.all(np.isfinite(ep.rewards)):
         raise ValueError("rewards contain NaN or infinity")
+    obs = np.asarray(ep.observations)
+    if obs.dtype.kind == "f" and not np.all(np.isfinite(obs)):
+        t = int(np.flatnonzero(~np.isfinite(obs).all(axis=tuple(range(1, obs.ndim))))[0])
+        raise ValueError(f"observations contain NaN or infinity (first in row {t})")
     if ep.end_reason not in END_REASONS:
         raise ValueError(f"end_reason {ep.end_reason!r} is not one of {END_REASONS}")
     if settings.kind == "atari":

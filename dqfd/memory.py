@@ -9,27 +9,11 @@ on top, so a configuration refused here could never have run.
 
 from __future__ import annotations
 
-import os
-
+from datasets.preflight import available_bytes
 from dqfd.config import Config
 
 STATES_PER_SAMPLE = 3  # s, s' and s_{t+n}
 BYTES_PER_VALUE = {"fp32": 1 + 4, "bf16": 1 + 2}  # the uint8 gather and its converted copy
-
-
-def available_bytes() -> int | None:
-    """Memory the system can give this process now (MemAvailable), or None when unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 def batch_bytes(cfg: Config, state_values: int) -> int:

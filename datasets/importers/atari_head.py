@@ -39,6 +39,8 @@ from datasets.importers.common import (
     parse_action,
     parse_number,
     parse_reward,
+    read_screen,
+    screen_size_problem,
     split_episodes,
     write_atomically,
 )
@@ -205,6 +207,10 @@ class _Frames:
                     for member in tar:
                         stem, ext = os.path.splitext(os.path.basename(member.name))
                         if member.isfile() and ext.lower() == ".png" and stem in wanted:
+                            problem = screen_size_problem(member.size)
+                            if problem is not None:  # before it is decompressed
+                                where = f"{source}: {member.name}"
+                                raise ImportFormatError(f"{where}: {problem}")
                             f = tar.extractfile(member)
                             if f is not None:
                                 self.data[stem] = f.read()
@@ -218,7 +224,7 @@ class _Frames:
         if frame in self.data:
             return decode_screen(self.data[frame], f"{self.source}: {frame}.png")
         path = self.files[frame]
-        return decode_screen(path.read_bytes(), str(path))
+        return decode_screen(read_screen(path), str(path))
 
 
 def read_trial(

@@ -35,7 +35,14 @@ from datasets.writer import DemoWriter
 UNKNOWN_SEED = -1  # stored as the seed of every imported episode: it was never played by us
 ATARI_SCREEN = (210, 160)  # rows, columns of an Atari 2600 screen as ALE renders it
 NULL = "null"
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+# The largest screen PNG read: a 160x210 RGBA screen stored without compression is 135 kB; a
+# larger file is refused before it is read (a tar member or file of gigabytes).
+MAX_SCREEN_BYTES = 2**20
 FLOAT32_MAX = float(np.finfo(np.float32).max)  # rewards are stored as float32
+
+
+IMPORT_TEMP = "importing"  # an import is built in temp_path(out, IMPORT_TEMP), then renamed
 
 
 class ImportFormatError(ValueError):
@@ -230,8 +237,34 @@ def make_episode(
 
 
 # --- screens ---------------------------------------------------------------------------------
+def screen_size_problem(size: int) -> str | None:
+    """Why a screen file of `size` bytes is not read (None: it is)."""
+    if size > MAX_SCREEN_BYTES:
+        return (f"{size:,} bytes, more than an Atari screen's PNG can take ({MAX_SCREEN_BYTES:,}); "
+                "not read")  # fmt: skip
+    return None
+
+
+def read_screen(path: Path) -> bytes:
+    """The bytes of a screen PNG file, refused unread when it is too large to be one."""
+    problem = screen_size_problem(path.stat().st_size)
+    if problem is not None:
+        raise ImportFormatError(f"{path}: {problem}")
+    return path.read_bytes()
+
+
 def decode_screen(data: bytes, where: str) -> np.ndarray:
-    """A PNG (bytes) of an Atari screen -> the grey screen ALE would give, (210, 160) uint8."""
+    """A PNG (bytes) of an Atari screen -> the grey screen ALE would give, (210, 160) uint8.
+    The PNG's header is checked first: an image of other dimensions (one that would inflate to
+    gigabytes, too) is refused before it is decoded."""
+    if len(data) < 24 or data[:8] != PNG_SIGNATURE or data[12:16] != b"IHDR":
+        raise ImportFormatError(f"{where}: not a readable PNG image")
+    w, h = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if (h, w) != ATARI_SCREEN:
+        raise ImportFormatError(
+            f"{where}: screen is {w}x{h}, expected an Atari screen of "
+            f"{ATARI_SCREEN[1]}x{ATARI_SCREEN[0]}"
+        )
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise ImportFormatError(f"{where}: not a readable PNG image")
@@ -258,8 +291,13 @@ def write_atomically(
     """Write `episodes` to `out` (creating it, or appending to it) so that `out` changes only once
     every episode is written: the work happens in a temporary copy beside it, renamed at the end.
     Returns the indices the new episodes got."""
+    from datasets.preflight import output_problem, remove_stale, temp_path, temp_prefix
+
     out = Path(out)
-    tmp = out.with_name(f".{out.name}.importing-{os.getpid()}")
+    problem = output_problem(out)  # a link, a FIFO, a read-only file: before anything is made
+    if problem is not None:
+        raise ImportFormatError(f"{out}: {problem}")
+    tmp = temp_path(out, IMPORT_TEMP)
     # The output's lock first, whether or not it exists yet (FileBusyError while another
     # process writes to it), held until the new version is in place; then, for an existing
     # file, refuse other settings or a damaged file before any work.
@@ -267,6 +305,7 @@ def write_atomically(
     lock = WriterLock(out)
     guard = None
     try:
+        remove_stale(out.parent, temp_prefix(out, IMPORT_TEMP))  # what killed imports left
         guard = DemoWriter(out, settings) if out.exists() else None
         if out.exists():
             shutil.copyfile(out, tmp)

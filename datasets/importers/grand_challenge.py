@@ -39,6 +39,7 @@ from datasets.importers.common import (
     parse_action,
     parse_number,
     parse_reward,
+    read_screen,
     split_episodes,
     write_atomically,
 )
@@ -203,7 +204,7 @@ def read_trajectories(
 
                 def load(j: int, s=s, rows=rows, screens=screens, offset=offset) -> np.ndarray:
                     png = screens / f"{int(rows.frames[s.rows[j]]) + offset}.png"
-                    return decode_screen(png.read_bytes(), str(png))
+                    return decode_screen(read_screen(png), str(png))
 
                 if on_note is not None:
                     first, last = rows.lines[s.first], rows.lines[s.last]

@@ -45,6 +45,7 @@ from datasets.validate import validate
 
 SOURCE = "import:minari"
 ENTRY_POINT = "datasets.importers.minari_io:make_minari_env"
+STAGING = ".dqfd-export-"  # an export is built in <root>/.dqfd-export-<pid>-<random>/
 EPISODE_KEYS = ("source", "end_reason", "seed", "start_time", "duration_s", "speed", "meta")
 
 
@@ -153,7 +154,7 @@ def export_minari(
     if target.exists():
         raise ImportFormatError(f"{target}: a Minari dataset {dataset_id} already exists")
     path = Path(path)
-    report = validate(path)  # only a file that `dqfd inspect` accepts is exported
+    report = validate(path, frames=True)  # only a file `dqfd inspect` accepts (frames read)
     if not report.ok:
         n = len(report.errors) - 1
         more = f" and {n} more problem{'s' * (n != 1)}" if n else ""
@@ -166,7 +167,10 @@ def export_minari(
         obs_space, act_space = env.observation_space, env.action_space
         env.close()
         root.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=".dqfd-export-", dir=root))
+        from datasets.preflight import remove_stale
+
+        remove_stale(root, STAGING)  # what exports killed by SIGKILL left
+        staging = Path(tempfile.mkdtemp(prefix=f"{STAGING}{os.getpid()}-", dir=root))
         try:
             with _minari_root(staging), warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # Minari warns about every metadata left unset
