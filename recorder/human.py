@@ -90,6 +90,8 @@ from recorder import scripted as _scripted
 from recorder.scripted import (
     _BK_LEFT_WALL,
     _BK_RIGHT_WALL,
+    _BX_X,
+    _BX_Y,
     _FW_DIRECTION,
     _FW_HIT_X,
     _PG_EDGES,
@@ -99,6 +101,8 @@ from recorder.scripted import (
     _PG_MID_Y,
     _PG_POT,
     _PG_WALLS,
+    BOXING_ENEMY_X,
+    BOXING_ENEMY_Y,
     BREAKOUT_BALL_X,
     BREAKOUT_BALL_Y,
     FREEWAY_CARS,
@@ -113,7 +117,7 @@ STEP_S = 4 / 60  # one agent step: frame skip 4 at 60 emulator frames/s (66.7 ms
 MIN_HOLD_STEPS = 2  # 133 ms: a deliberate key tap lasts ~100 ms or more
 MAX_DELAY_STEPS = 19  # decisions kept for the reaction delay (1.27 s)
 # Reference human scores: Mnih et al. 2015, Extended Data Table 2 ("human tester")
-HUMAN_REFERENCE = {"pong": 9.3, "breakout": 31.8, "freeway": 29.6}
+HUMAN_REFERENCE = {"pong": 9.3, "breakout": 31.8, "freeway": 29.6, "boxing": 4.3}
 
 
 @dataclass(frozen=True)
@@ -161,6 +165,7 @@ GAMES: dict[str, Game] = {
     "pong": Game("pong", "Pong", noise=0.25),
     "breakout": Game("breakout", "Breakout", noise=0.3),
     "freeway": Game("freeway", "Freeway", noise=0.01),
+    "boxing": Game("boxing", "Boxing", noise=2.0),
 }
 
 
@@ -215,6 +220,10 @@ class _SeenEnv:
 _BALL = {"pong": (PONG_BALL_X, PONG_BALL_Y), "breakout": (BREAKOUT_BALL_X, BREAKOUT_BALL_Y)}
 # walls the ball bounces off, the axis they bound (0 = x, 1 = y) and where
 _WALLS = {"pong": (1, _PG_WALLS), "breakout": (0, (_BK_LEFT_WALL, _BK_RIGHT_WALL))}
+# Boxing: the opponent (x, y), seen late and carried forward, within the ring; a person
+# punches on a looser cue than the scripted demonstrator (within 10 units of the spot, not 6)
+_BX_HUMAN_REACH = 10
+_OPPONENT = {"boxing": ((BOXING_ENEMY_X, BOXING_ENEMY_Y), (_BX_X, _BX_Y))}
 
 
 class _Perception:
@@ -252,6 +261,14 @@ class _Perception:
                 pos += self.sd * rng.standard_normal(2)
                 ram[bx] = np.clip(np.rint(pos[0]), 0, 255)
                 ram[by] = np.clip(np.rint(pos[1]), 1, 255)
+        elif self.game in _OPPONENT:
+            (ox, oy), bounds = _OPPONENT[self.game]
+            k = len(history) - 1 - min(delay, len(history) - 1)  # the step it was seen
+            pos = history[k][[ox, oy]].astype(np.float64)
+            if k > 0:  # carried forward along its motion then, no further than the ropes
+                pos += (len(history) - 1 - k) * (pos - history[k - 1][[ox, oy]])
+            pos += self.sd * rng.standard_normal(2)
+            ram[[ox, oy]] = np.rint(np.clip(pos, *np.array(bounds).T))
         elif self.game == "freeway":
             x = ram[FREEWAY_CARS].astype(np.int64)
             centre = (_FW_HIT_X[0] + _FW_HIT_X[1]) // 2
@@ -374,6 +391,8 @@ class HumanPlayer:
         self._seen = _SeenEnv(env)
         if game == "pong":
             self._scripted = _pong_for_people(self._seen, self)
+        elif game == "boxing":
+            self._scripted = _scripted.boxing(self._seen, reach=_BX_HUMAN_REACH)
         else:
             self._scripted = make_scripted(GAMES[game].scripted, self._seen)
         self._perceive = _Perception(game, GAMES[game].noise * self.skill.noise)

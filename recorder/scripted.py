@@ -314,6 +314,53 @@ def freeway(env: Any) -> Policy:
     return act
 
 
+# Boxing RAM (AtariARI: player x at 32, y at 34, the opponent's x at 33, y at 35, the clock at
+# 17, scores at 18 (ours) and 19 (the computer's), both BCD), checked by stepping the game:
+# RIGHT/DOWN raise 32/34 by 4 a step, LEFT/UP lower them, and on the screen our boxer's left
+# edge is at column x + 5 and its top at row y + 38, the opponent's right edge at x + 16 and
+# its top at y + 37 (within 2-5 pixels over 600 random steps; the arms move). Byte 57 (found
+# by diffing RAM with and without FIRE) is our punching arm's reach: 0 at rest, 68-72 two
+# steps after FIRE, back by 8 a step once FIRE is released; while FIRE is held it stays out.
+# Boxers stay in x 30..101 and y 3..87. A punch lands when our y is about 10 above the
+# opponent's (the arm nearer its head) and x is 14..28 apart (2 points close up, 1 far).
+BOXING_PLAYER_X, BOXING_PLAYER_Y, BOXING_ENEMY_X, BOXING_ENEMY_Y = 32, 34, 33, 35
+BOXING_CLOCK, BOXING_SCORE, BOXING_ENEMY_SCORE, BOXING_ARM = 17, 18, 19, 57
+_BX_X, _BX_Y = (30, 101), (3, 87)
+_BX_GAP, _BX_ABOVE, _BX_REACH, _BX_BAND = 16, 10, 6, 1
+
+
+def boxing(env: Any, reach: int = _BX_REACH) -> Policy:
+    """Stand 16 to the side and 10 above the opponent; punch when there and the arm is back.
+
+    Each step it moves (diagonals included) toward the spot 16 units of x on its own side of
+    the opponent and 10 units above it, and presses FIRE when within 6 units of the spot
+    (8 in x) with its arm at rest (a new punch needs FIRE pressed anew). Its y sits where a
+    punch lands on the opponent's head. Wins by knockout (100 points) in 940-1,300 of a
+    game's 1,780 steps, 75-91 points ahead, on seeds 0-11 (NOOP: -54; random: 0 to 2).
+    """
+    moves = {
+        (dx, dy, fire): name
+        for dx, h in ((-1, "LEFT"), (0, ""), (1, "RIGHT"))
+        for dy, v in ((-1, "UP"), (0, ""), (1, "DOWN"))
+        for fire, f in ((False, ""), (True, "FIRE"))
+        if (name := v + h + f or "NOOP")
+    }
+    ids = dict(zip(moves.values(), _action_ids(env, *moves.values()), strict=True))
+    ale = env.ale
+
+    def act(obs: np.ndarray, info: dict[str, Any]) -> int:
+        ram = ale.getRAM()
+        px, py = int(ram[BOXING_PLAYER_X]), int(ram[BOXING_PLAYER_Y])
+        ex, ey = int(ram[BOXING_ENEMY_X]), int(ram[BOXING_ENEMY_Y])
+        side = 1 if px <= ex else -1  # the opponent is to our right: stand to its left
+        dx, dy = ex - side * _BX_GAP - px, ey - _BX_ABOVE - py
+        fire = abs(dy) <= reach and abs(dx) <= reach + 2 and ram[BOXING_ARM] == 0
+        move = (int(np.sign(dx)) * (abs(dx) > _BX_BAND), int(np.sign(dy)) * (abs(dy) > _BX_BAND))
+        return ids[moves[(*move, bool(fire))]]
+
+    return act
+
+
 SCRIPTED: dict[str, tuple[str, Callable[[Any], Policy]]] = {
     # name: (game it plays, factory)
     "cartpole": ("CartPole-v1", cartpole),
@@ -321,6 +368,7 @@ SCRIPTED: dict[str, tuple[str, Callable[[Any], Policy]]] = {
     "breakout": ("Breakout", breakout),
     "pong": ("Pong", pong),
     "freeway": ("Freeway", freeway),
+    "boxing": ("Boxing", boxing),
 }
 
 
