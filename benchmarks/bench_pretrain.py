@@ -4,8 +4,8 @@
     python -m benchmarks.bench_pretrain --demos experiments/demos/pong.h5 --updates 3000
 
 10% of the demo transitions (blocks of 100 consecutive steps, drawn with a fixed seed) are
-held out; the rest are cut into pieces at the held-out blocks (each piece ends as a time-limit
-truncation, so no TD target crosses a gap) and pre-trained on by the trainer itself
+held out (`dqfd/holdout.py`, as the `--hours` plan holds them out); the rest are cut into
+pieces at the held-out blocks and pre-trained on by the trainer itself
 (`dqfd.train.Trainer.learn`: the same buffer, sampler, learner and loss as `dqfd train`).
 Every `--eval-every` updates the greedy action argmax_a Q(s, a) is compared with the
 demonstrator's on the held-out states, stacked as the trainer stacks them; the table gives the
@@ -38,64 +38,12 @@ from typing import Any
 import numpy as np
 
 from benchmarks.machine import describe
+from dqfd.holdout import agreement, split_demos, stacked_states
 
 LEVELS = (0.5, 0.8, 0.9)
 SYNTHETIC_ACTIONS = (0, 2, 3, 4)  # NOOP, UP, RIGHT, LEFT
 _SQUARE = 12
 _CORNERS = ((4, 4), (4, 68), (68, 4), (68, 68))  # one place per synthetic action
-
-
-def split_demos(
-    episodes: list[Any], holdout: float = 0.1, block: int = 100, seed: int = 0
-) -> tuple[list[Any], np.ndarray, np.ndarray]:
-    """(training pieces, held-out (episode, step) pairs as an (N, 2) array, their actions)."""
-    rng = np.random.default_rng(seed)
-    pieces, held = [], []
-    for e, ep in enumerate(episodes):
-        n = ep.length
-        blocks = np.arange(0, n, block)
-        k = max(1, int(round(holdout * len(blocks)))) if len(blocks) > 1 else 0
-        out = np.zeros(len(blocks), bool)
-        out[rng.choice(len(blocks), k, replace=False)] = True
-        keep = np.ones(n, bool)
-        for b in blocks[out]:
-            keep[b : b + block] = False
-            held += [(e, t) for t in range(b, min(b + block, n))]
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.astype(np.int8), [0]])))
-        for lo, hi in zip(edges[::2], edges[1::2], strict=True):
-            pieces.append(_piece(ep, int(lo), int(hi)))
-    pairs = np.array(held, np.int64).reshape(-1, 2)
-    actions = np.array([episodes[e].actions[t] for e, t in pairs], np.int64)
-    return pieces, pairs, actions
-
-
-def _piece(ep: Any, lo: int, hi: int) -> Any:
-    """Steps lo..hi-1 of `ep` as an episode; it ends as the original does only at its end."""
-    term = np.asarray(ep.terminations[lo:hi], bool).copy()
-    trunc = np.asarray(ep.truncations[lo:hi], bool).copy()
-    if hi < ep.length:
-        term[-1], trunc[-1] = False, True
-    return dataclasses.replace(
-        ep,
-        observations=ep.observations[lo : hi + 1],
-        actions=ep.actions[lo:hi],
-        rewards=ep.rewards[lo:hi],
-        terminations=term,
-        truncations=trunc,
-        lives=ep.lives[lo:hi],
-        rgb=None,
-    )
-
-
-def stacked_states(episodes: list[Any], pairs: np.ndarray, stack: int) -> np.ndarray:
-    """The states at (episode, step) `pairs`: the last `stack` frames up to the step, the
-    episode's first frame repeated before its start (as the buffer and `FrameStack` do)."""
-    out = np.empty((len(pairs), stack, *episodes[0].observations.shape[1:]), np.uint8)
-    for e in np.unique(pairs[:, 0]):
-        rows = np.flatnonzero(pairs[:, 0] == e)
-        t = pairs[rows, 1][:, None] + np.arange(-(stack - 1), 1)[None, :]
-        out[rows] = episodes[e].observations[np.maximum(t, 0)]
-    return out
 
 
 def synthetic(episodes: list[Any], seed: int = 0) -> list[Any]:
@@ -176,18 +124,6 @@ def pretrain_curve(
         return curve
 
 
-def agreement(agent: Any, states: np.ndarray, actions: np.ndarray, chunk: int = 256) -> float:
-    """Share of `states` on which the agent's greedy action is the demonstrator's."""
-    import torch
-
-    hits = 0
-    with torch.no_grad():
-        for i in range(0, len(states), chunk):
-            q = agent.work(agent._states([states[i : i + chunk]])).float()
-            hits += int((q.argmax(1).cpu().numpy() == actions[i : i + chunk]).sum())
-    return hits / len(states)
-
-
 def table(curves: list[Curve], majority: float, updates: int) -> str:
     """The updates-to-agreement table in markdown."""
     head = "| variant | " + " | ".join(f"updates to {int(lv * 100)}%" for lv in LEVELS)
@@ -216,8 +152,10 @@ def merge(paths: list[str]) -> int:
     loads = [float(r["machine"].split("load average ")[1].split(",")[0]) for r in runs
              if "load average " in r["machine"]]  # fmt: skip
     load = f"; load average {min(loads):.1f}-{max(loads):.1f} at the starts" if loads else ""
-    print(f"demos {runs[0]['demos']}, base {runs[0]['base']}, seed {runs[0]['seed']}; "
-          f"{'; '.join(machines)}{load}\n")
+    print(
+        f"demos {runs[0]['demos']}, base {runs[0]['base']}, seed {runs[0]['seed']}; "
+        f"{'; '.join(machines)}{load}\n"
+    )
     print(table(curves, runs[0]["majority"], updates))
     return 0
 
@@ -236,8 +174,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", default=None, help="also write the table (markdown) and curves "
                     "(JSON) here, as PATH.md / PATH.json")  # fmt: skip
-    ap.add_argument("--merge", nargs="+", metavar="JSON", help="print one table of the curves "
-                    "in these --out JSON files (variants run apart, e.g. one per core)")
+    ap.add_argument(
+        "--merge",
+        nargs="+",
+        metavar="JSON",
+        help="print one table of the curves "
+        "in these --out JSON files (variants run apart, e.g. one per core)",
+    )
     args = ap.parse_args(argv)
     if args.merge:
         return merge(args.merge)

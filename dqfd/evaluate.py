@@ -78,6 +78,17 @@ def _network_shape(
     return shape, int(env.action_space.n)
 
 
+def run_demo_file(path: str | os.PathLike) -> str | None:
+    """The demo file the run of a run directory, model or checkpoint learned from, as its
+    config.json names it (None: no config.json, or a run without demos)."""
+    config = RunFiles(_model_file(path).parent).config_path
+    try:
+        demos = json.loads(config.read_text()).get("demos")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return demos if isinstance(demos, str) else None
+
+
 def _check_run_config(path: Path, settings: EnvSettings) -> None:
     """A model inside a run directory must be for the game its config.json names."""
     config = RunFiles(path.parent).config_path

@@ -46,6 +46,7 @@ class RunFiles:
 
     CONFIG, METRICS, EPISODES, EVALS = "config.json", "metrics.csv", "episodes.csv", "evals.csv"
     CHECKPOINT, MODEL, CURVE, TB = "checkpoint.pt", "model.pt", "curve.png", "tb"
+    MODEL_BEST = "model-best.pt"  # the network of the best scheduled evaluation
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
@@ -55,8 +56,13 @@ class RunFiles:
         self.evals_path = self.path / self.EVALS
         self.checkpoint_path = self.path / self.CHECKPOINT
         self.model_path = self.path / self.MODEL
+        self.model_best_path = self.path / self.MODEL_BEST
         self.curve_path = self.path / self.CURVE
         self.tb_path = self.path / self.TB
+
+    def read_evals(self) -> list[dict[str, str]]:
+        """The rows of evals.csv (none when there is no such file)."""
+        return read_csv(self.evals_path)
 
 
 class RunDir(RunFiles):
@@ -195,8 +201,10 @@ class RunDir(RunFiles):
         self.unlock()
 
     # --- learning curve --------------------------------------------------------------------
-    def plot(self, title: str = "") -> Path:
-        """Write curve.png: episode returns over env steps, and the demo up-sample ratio."""
+    def plot(self, title: str = "", band: tuple[float, float, float] | None = None) -> Path:
+        """Write curve.png: episode returns and the scheduled evaluations' means over env
+        steps, with the demonstrator's worst-best `band` and mean; and the demo up-sample
+        ratio."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -213,11 +221,22 @@ class RunDir(RunFiles):
             mean = [sum(rets[max(0, i - k + 1) : i + 1]) / len(rets[max(0, i - k + 1) : i + 1])
                     for i in range(len(rets))]  # fmt: skip
             ax1.plot(steps, mean, "-", label=f"mean of last {k}")
-            ax1.legend()
-        else:
+        evals: dict[int, list[float]] = {}
+        for r in self.read_evals():
+            evals.setdefault(int(r["step"]), []).append(float(r["return"]))
+        if evals:
+            xs = sorted(evals)
+            ax1.plot(xs, [sum(evals[x]) / len(evals[x]) for x in xs], "o-", color="C3",
+                     label="greedy evaluation (mean)")  # fmt: skip
+        if band is not None:
+            ax1.axhspan(band[0], band[2], color="C2", alpha=0.15, label="demonstrator worst-best")
+            ax1.axhline(band[1], color="C2", lw=1, label="demonstrator mean")
+        if episodes or evals or band is not None:
+            ax1.legend(fontsize=8)
+        if not episodes and not evals:
             ax1.text(0.5, 0.5, "no finished training episode yet", ha="center",
                      transform=ax1.transAxes)  # fmt: skip
-        ax1.set(xlabel="environment step", ylabel="training episode return (game points)")
+        ax1.set(xlabel="environment step", ylabel="return (game points)")
         ratio = [(int(r["step"]), float(r["upsample_ratio"])) for r in metrics
                  if r["upsample_ratio"] not in ("", "nan")]  # fmt: skip
         if ratio:
@@ -284,6 +303,14 @@ def _truncate_csv(path: Path, keep: Any) -> None:
     os.replace(tmp, path)
 
 
+def _duration(seconds: float) -> str:
+    """95 -> '1m35s', 7300 -> '2h01m'."""
+    s = int(seconds)
+    if s >= 3600:
+        return f"{s // 3600}h{s % 3600 // 60:02d}m"
+    return f"{s // 60}m{s % 60:02d}s"
+
+
 class ProgressDisplay:
     """A one-line live display: phase, updates or steps done of the total, rate, losses, return.
 
@@ -327,8 +354,10 @@ class ProgressDisplay:
             self._t0, self._n0 = now, done
             self._task = self._progress.add_task(phase, total=total, phase=phase, line="")
         dt = now - self._t0
-        rate = f" {(done - self._n0) / dt:.1f}/s" if dt > 0.5 else ""
-        line = f"{phase} {done}/{total} {unit}{rate}  {info}"
+        rate = (done - self._n0) / dt if dt > 0.5 else 0.0
+        speed = f" {rate:.1f}/s" if rate > 0 else ""
+        left = f", {_duration((total - done) / rate)} left" if rate > 0 and total > done else ""
+        line = f"{phase} {done}/{total} {unit}{speed}{left}  {info}"
         self._progress.update(self._task, completed=done, line=line)
 
     def print(self, text: str) -> None:

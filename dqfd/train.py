@@ -17,6 +17,7 @@ actions (the environment factory is deterministic for a seed and an action seque
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import platform
 import shutil
@@ -44,17 +45,34 @@ from dqfd.checkpoint import (
     save_model,
 )
 from dqfd.config import Config
+from dqfd.holdout import agreement, split_demos, stacked_states
 from dqfd.loss import BATCH_TERMS, LOSS_TERMS
 from dqfd.machine import machine_record
 from dqfd.memory import check_batch_memory
+from dqfd.plan import (
+    CALIBRATION,
+    CALIBRATION_STEPS,
+    HOLDOUT,
+    LONG_RUN_S,
+    PAPER_PRETRAIN,
+    WARMUP,
+    Clock,
+    Plan,
+    check_interval,
+    fmt_hours,
+    long_run_line,
+    mean_length,
+)
 from dqfd.precision import resolve_precision
 from dqfd.runlog import ProgressDisplay, RunDir
+from dqfd.verdict import Verdict, cut_games, demo_band
 
 LOSS_PARTS = LOSS_TERMS
 BATCH_PARTS = ("total", *BATCH_TERMS)  # summed over a log window, as tensors
 # Config fields a resume may change: they extend the schedule or change only speed and logging.
 RESUME_CHANGES = ("steps", "replay_threads", "log_every", "checkpoint_every")
 SPACE_MARGIN = 1 << 18  # bytes a resume wants free beyond a new checkpoint and model
+SLOWEST_UPDATE_S = 0.5  # no CPU of this kind is slower: a shorter run cannot take 12 hours
 
 
 def beta_at(updates: int, total: int, start: tuple[int, float]) -> float:
@@ -186,6 +204,13 @@ class Trainer:
         self.last_eval: int | None = None  # position of the last scheduled evaluation
         self.hook: Callable[[Trainer], None] | None = None
         self._t_window = time.monotonic()
+        # the --hours plan, its held-out demo states and clock (None: a fixed schedule)
+        self.plan: Plan | None = None
+        self.holdout: tuple[np.ndarray, np.ndarray] | None = None
+        self.clock = Clock()
+        self.meta: dict[str, Any] = {}  # config.json as written
+        self.demo_scores: list[float] = []  # the demonstrator's episode scores (the verdict)
+        self.best_eval: dict[str, Any] | None = None  # the best scheduled evaluation so far
 
     # --- bookkeeping -----------------------------------------------------------------------
     @staticmethod
@@ -209,6 +234,14 @@ class Trainer:
 
     def beta(self) -> float:
         return beta_at(self.updates, self.cfg.total_updates, self.beta_start)
+
+    def reschedule(self, **changes: int) -> None:
+        """Change the schedule (pretrain_updates, steps) from here on: beta goes on from where
+        it is to 1 at the new end."""
+        new = self.cfg.replace(**changes)
+        if new.total_updates != self.cfg.total_updates:
+            self.beta_start = (self.updates, self.beta())
+        self.cfg = new
 
     def ready_to_learn(self) -> bool:
         if self.steps < self.cfg.learning_starts and self.phase == "interact":
@@ -285,13 +318,41 @@ class Trainer:
     def show(self) -> None:
         losses = self.last_losses
         ret = f" return(last 10)={np.mean(self.recent):.1f}" if self.recent else ""
+        if self.plan is not None:  # the planned end, from the budget and the time used
+            end = time.time() + self.plan.budget_s - self.clock.used()
+            losses = f"plan ends ~{time.strftime('%H:%M', time.localtime(end))}  {losses}"
         if self.phase == "pretrain":
-            self.progress.update(
-                "pretrain", self.updates, self.cfg.pretrain_updates, "updates", losses
-            )
+            total = self.cfg.pretrain_updates
+            if self.plan is not None and self.plan.pretrain_end is None:
+                total = self.plan.cap  # at most; the agreement rule may end it sooner
+            self.progress.update("pretrain", self.updates, total, "updates", losses)
         else:
             info = f"episodes={self.episodes}{ret}  {losses}"
             self.progress.update("interact", self.steps, self.cfg.steps, "steps", info)
+
+    # --- the --hours plan ------------------------------------------------------------------
+    def plan_step(self) -> None:
+        """After a pre-training update of a planned run: the agreement check when due, and
+        the end of pre-training when the rule says so (written to config.json and a
+        checkpoint at once, so that a resume continues it)."""
+        plan, u = self.plan, self.updates
+        assert plan is not None and self.holdout is not None
+        if u % plan.check_every == 0:
+            plan.agreement.append([u, agreement(self.agent, *self.holdout)])
+        if not plan.should_stop(u):
+            return
+        plan.decide(self.cfg, u, self.clock.used())
+        self.reschedule(pretrain_updates=u, steps=int(plan.steps or 0))
+        self.progress.print(f"plan: {plan.why}")
+        self.write_meta()
+        self.save_checkpoint()
+
+    def write_meta(self) -> None:
+        """config.json with the config and plan as they are now."""
+        self.meta["config"] = self.cfg.to_dict()
+        if self.plan is not None:
+            self.meta["plan"] = {**self.plan.to_dict(), "used_s": self.clock.used()}
+        self.run.write_config(self.meta)
 
     # --- scheduled evaluation --------------------------------------------------------------
     def eval_due(self) -> bool:
@@ -320,6 +381,15 @@ class Trainer:
             f"eval at update {self.updates}, step {self.steps}: mean {res.mean:.1f} "
             f"(worst {min(res.scores):g}, best {res.best:g}) over {cfg.eval_games} game(s)"
         )
+        if self.demo_scores:
+            cut = cut_games(res.lengths, cfg.eval_max_steps)
+            self.progress.print("  " + Verdict(self.demo_scores, res.scores, cut).line())
+        n = 1 + (self.best_eval["of"] if self.best_eval else 0)  # evaluations so far
+        if self.best_eval is None or res.mean > self.best_eval["mean"]:
+            self.best_eval = {"position": p, "update": self.updates, "step": self.steps,
+                              "mean": res.mean, "of": n}  # fmt: skip
+            self.save_model(self.run.model_best_path)
+        self.best_eval["of"] = n
 
     # --- interaction -----------------------------------------------------------------------
     def start_episode(self) -> None:
@@ -365,15 +435,16 @@ class Trainer:
     # --- the loop --------------------------------------------------------------------------
     def loop(self) -> bool:
         """Run to the end of the schedule or a stop request; True if it was interrupted."""
-        cfg = self.cfg
         if self.eval_due():  # position 0 (or a resumed run's due evaluation)
             self.evaluate_now()
-        while self.steps == 0 and self.updates < cfg.pretrain_updates:
+        while self.steps == 0 and self.updates < self.cfg.pretrain_updates:
             if self.stop_requested:
                 return True
             self.learn()
+            if self.plan is not None and self.plan.pretrain_end is None:
+                self.plan_step()  # may end pre-training here (self.cfg changes)
             self.after_iteration()
-        while self.steps < cfg.steps:
+        while self.steps < self.cfg.steps:
             if self.stop_requested:
                 return True
             self.env_step()
@@ -401,6 +472,10 @@ class Trainer:
             "window": {k: v if isinstance(v, int) else float(v) for k, v in self.window.items()},
             "beta_start": list(self.beta_start),
             "last_eval": self.last_eval,
+            "best_eval": self.best_eval,
+            "plan": None
+            if self.plan is None
+            else {**self.plan.to_dict(), "used_s": self.clock.used()},  # fmt: skip
         }
 
     def save_checkpoint(self) -> None:
@@ -411,9 +486,9 @@ class Trainer:
         self.save_model()
         self.run.flush()
 
-    def save_model(self) -> None:
-        """Write model.pt: the online network as it is now."""
-        save_model(self.run.model_path, self.cfg.to_dict(), self.settings.to_json(),
+    def save_model(self, path: Path | None = None) -> None:
+        """Write model.pt (or `path`): the online network as it is now."""
+        save_model(path or self.run.model_path, self.cfg.to_dict(), self.settings.to_json(),
                    self.agent.state_shape, self.agent.n_actions, self.agent.online.state_dict(),
                    self.updates, self.steps)  # fmt: skip
 
@@ -431,6 +506,10 @@ class Trainer:
         u0, b0 = t.get("beta_start", (0, self.cfg.beta0))
         self.beta_start = (int(u0), float(b0))
         self.last_eval = t.get("last_eval")
+        self.best_eval = t.get("best_eval")
+        if t.get("plan") is not None:
+            self.plan = Plan.from_dict(t["plan"])
+            self.clock = Clock(self.plan.used_s)
         torch.set_rng_state(data["torch_rng"])
         self.replay_running_episode()
 
@@ -518,15 +597,28 @@ def _install_sigint(trainer: Trainer) -> Any:
         return None
 
 
-def _run(trainer: Trainer, title: str) -> TrainResult:
+def _run(
+    trainer: Trainer, title: str, verdict: bool = False, prepare: Callable[[], None] | None = None
+) -> TrainResult:
     try:
-        interrupted = _loop(trainer)
+        interrupted = _loop(trainer, verdict, prepare)
         if trainer.window["n"] and not interrupted:
             trainer.log_row()
         trainer.save_checkpoint()
-        trainer.run.plot(title)
+        band = demo_band(trainer.demo_scores) if trainer.demo_scores else None
+        trainer.run.plot(title, band)
     finally:  # the run directory's lock is released however the run ends
         trainer.run.close()
+    if verdict and trainer.demo_scores and not interrupted:
+        games = [r for r in trainer.run.read_evals() if int(r["position"]) == trainer.position]
+        lengths = [int(r["length"]) for r in games]
+        v = Verdict(trainer.demo_scores, [float(r["return"]) for r in games],
+                    cut_games(lengths, trainer.cfg.eval_max_steps))  # fmt: skip
+        trainer.progress.print(v.text(f"at the end (update {trainer.updates}, step "
+                                      f"{trainer.steps})", best=trainer.best_eval))  # fmt: skip
+        if trainer.plan is not None:
+            used, budget = trainer.clock.used(), trainer.plan.budget_s
+            trainer.progress.print(f"plan: {fmt_hours(used)} used of {fmt_hours(budget)}")
     if interrupted:
         trainer.progress.print(
             f"interrupted: checkpoint written; continue with --resume {trainer.run.path}"
@@ -541,13 +633,19 @@ def _run(trainer: Trainer, title: str) -> TrainResult:
     )
 
 
-def _loop(trainer: Trainer) -> bool:
-    """The training loop with Ctrl-C handling and the progress display; True if interrupted."""
+def _loop(
+    trainer: Trainer, verdict: bool = False, prepare: Callable[[], None] | None = None
+) -> bool:
+    """The training loop with Ctrl-C handling and the progress display, after `prepare` (the
+    calibration); True if interrupted."""
     previous = _install_sigint(trainer)
     trainer.progress.start()
     try:
+        if prepare is not None:
+            prepare()
         interrupted = trainer.loop()
-        if not interrupted and trainer.cfg.eval_every and trainer.last_eval != trainer.position:
+        scheduled = trainer.cfg.eval_every or (verdict and trainer.demo_scores)
+        if not interrupted and scheduled and trainer.last_eval != trainer.position:
             trainer.evaluate_now()  # the end of the run
         trainer.show()
         return interrupted
@@ -565,11 +663,16 @@ def train(
     preset: str = "custom",
     progress: bool = True,
     hook: Callable[[Trainer], None] | None = None,
+    hours: float | None = None,
+    verdict: bool = False,
 ) -> TrainResult:
-    """Train a fresh run into `out` (which must not hold a run already). A full disk raises
-    DiskFullError (`No space left on device: PATH`)."""
+    """Train a fresh run into `out` (which must not hold a run already). `hours`: plan the
+    run to end within that budget (`dqfd/plan.py`; its pretrain_updates and steps are the
+    plan's). `verdict`: a run on demos ends with greedy games against the demonstrator's
+    scores (`dqfd/verdict.py`), played at the end when the eval schedule has none there. A
+    full disk raises DiskFullError (`No space left on device: PATH`)."""
     with disk_full_named(Path(out)):
-        return _train(cfg, out, demos, device, preset, progress, hook)
+        return _train(cfg, out, demos, device, preset, progress, hook, hours, verdict)
 
 
 def _train(
@@ -580,9 +683,19 @@ def _train(
     preset: str,
     progress: bool,
     hook: Callable[[Trainer], None] | None,
+    hours: float | None = None,
+    verdict: bool = False,
 ) -> TrainResult:
     if cfg.needs_demos and demos is None:  # before the run directory is made
         raise ValueError(f"preset {preset} needs demos: give --demos FILE")
+    if hours is not None and not (hours > 0 and math.isfinite(hours)):
+        raise ValueError(f"--hours must be a positive number, got {hours}")
+    if hours is not None and (demos is None or not cfg.use_demos or not cfg.needs_demos):
+        raise ValueError(
+            f"--hours plans pre-training on demos: preset {preset} "
+            + ("has no demos to pre-train on" if demos is None else "does not pre-train")
+            + "; size this run with --steps"
+        )
     run = RunDir(out, resume=False)
     if demos is not None:
         settings, episodes = load_demos(demos)
@@ -598,6 +711,14 @@ def _train(
         settings, episodes = settings_for(cfg.game), []
     if cfg.pretrain_updates > 0 and not episodes:
         raise ValueError("pre-training needs demos: give --demos or --pretrain-updates 0")
+    scores = [float(ep.score) for ep in episodes]
+    holdout = None
+    if hours is not None:  # the plan's held-out states; the schedule until it is calibrated
+        pieces, pairs, actions = split_demos(episodes, HOLDOUT, seed=cfg.seed)
+        stack = cfg.frame_stack if settings.kind == "atari" else 1
+        holdout = (stacked_states(episodes, pairs, stack), actions)
+        episodes = pieces
+        cfg = cfg.replace(pretrain_updates=PAPER_PRETRAIN, steps=0)
     # `auto` is decided once, here, and the run keeps what it chose (a resume reuses it)
     chosen, why = resolve_precision(cfg.precision, torch.device(device), settings.kind == "atari")
     requested, cfg = cfg.precision, cfg.replace(precision=chosen)
@@ -605,14 +726,82 @@ def _train(
     trainer = Trainer(cfg, run, settings, episodes, torch.device(device), display)
     display.print(_describe(cfg, settings, preset, demos, why))  # after every refusal
     trainer.hook = hook
-    meta = _meta(cfg, settings, None if demos is None else str(demos), preset)
-    meta["precision"] = {"requested": requested, "chosen": chosen, "why": why}
+    trainer.demo_scores = scores if verdict else []
+    trainer.holdout = holdout
+    trainer.meta = _meta(cfg, settings, None if demos is None else str(demos), preset)
+    trainer.meta["precision"] = {"requested": requested, "chosen": chosen, "why": why}
     try:
-        run.write_config(meta)  # takes the run's lock
+        run.write_config(trainer.meta)  # takes the run's lock
         run.open_logs()
-        return _run(trainer, f"{preset} on {settings.display_name}")
+
+        def prepare() -> None:  # under the run's Ctrl-C handling; a stop waits for its end
+            if hours is not None:
+                start_plan(trainer, hours, episodes)
+            elif cfg.total_updates * SLOWEST_UPDATE_S > LONG_RUN_S:
+                warn_long_run(trainer)
+
+        return _run(trainer, f"{preset} on {settings.display_name}", verdict, prepare)
     finally:
         run.unlock()
+
+
+def measure_speeds(trainer: Trainer) -> tuple[float, float, float]:
+    """(seconds per update, per greedy acted step, per agreement check): the run's next
+    WARMUP + CALIBRATION updates (real pre-training updates), timed after the warm-up, and
+    CALIBRATION_STEPS greedy steps in an environment of the calibration's own."""
+    if trainer.eval_due():  # the evaluation at position 0 comes before any update
+        trainer.evaluate_now()
+    for _ in range(WARMUP):
+        trainer.learn()
+    t0 = time.perf_counter()
+    for _ in range(CALIBRATION):
+        trainer.learn()
+    update_s = (time.perf_counter() - t0) / CALIBRATION
+    check_s = 0.0
+    if trainer.holdout is not None:
+        t0 = time.perf_counter()
+        agreement(trainer.agent, *trainer.holdout)
+        check_s = time.perf_counter() - t0
+    env, stack, agent = make_env(trainer.settings), FrameStack(trainer.stack.stack), trainer.agent
+    stack.reset(env.reset(seed=0)[0])
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        for _ in range(CALIBRATION_STEPS):
+            action = int(agent.work(agent._states([stack.state[None]])).argmax())
+            obs, _, terminated, truncated, _ = env.step(action)
+            stack.push(obs)
+            if terminated or truncated:
+                stack.reset(env.reset(seed=0)[0])
+    step_s = (time.perf_counter() - t0) / CALIBRATION_STEPS
+    env.close()
+    return update_s, step_s, check_s
+
+
+def start_plan(trainer: Trainer, hours: float, episodes: list[Any]) -> None:
+    """Calibrate, make the --hours plan, say it and write it to config.json."""
+    cfg = trainer.cfg
+    trainer.clock = Clock()
+    plan = Plan(budget_s=hours * 3600.0, holdout_states=len(trainer.holdout[1]))
+    trainer.plan = plan
+    plan.agreement.append([trainer.updates, agreement(trainer.agent, *trainer.holdout)])
+    update_s, step_s, check_s = measure_speeds(trainer)
+    st = trainer.settings
+    limit = cfg.eval_max_steps or st.max_episode_frames // max(st.frame_skip, 1)
+    plan.calibrate(update_s, step_s, check_s, mean_length(episodes, limit))
+    plan.check_every = check_interval(plan.cap)
+    plan.calibrate(update_s, step_s, check_s, mean_length(episodes, limit))
+    trainer.reschedule(pretrain_updates=plan.cap, steps=plan.initial_steps(trainer.cfg))
+    trainer.progress.print(plan.describe())
+    trainer.write_meta()
+
+
+def warn_long_run(trainer: Trainer) -> None:
+    """One line before a run whose schedule takes over 12 hours on this CPU (measured on the
+    run's first updates); the run goes on."""
+    update_s, step_s, _ = measure_speeds(trainer)
+    line = long_run_line(trainer.cfg, update_s, step_s)
+    if line is not None:
+        trainer.progress.print(line)
 
 
 def resume_conflicts(
@@ -690,8 +879,10 @@ def resume(
     preset: str | None = None,
     demos: str | os.PathLike | None = None,
     options: dict[str, Any] | None = None,
+    verdict: bool = False,
 ) -> TrainResult:
-    """Continue the run in `out` from its checkpoint.
+    """Continue the run in `out` from its checkpoint (a planned run, its plan; `verdict` as
+    for `train`).
 
     `changes` may set the fields in RESUME_CHANGES, e.g. a larger `steps` to train longer.
     `preset`, `demos` and `options` (config fields, as `dqfd train` flags give them) are what
@@ -711,7 +902,7 @@ def resume(
         with disk_full_named(run.path):
             meta = read_run_config(run)
             _refuse_conflicts(out, meta, device, preset, demos, options)
-            return _resume(run, meta, device, progress, hook, changes)
+            return _resume(run, meta, device, progress, hook, changes, verdict)
     finally:
         run.unlock()  # (the run released it already when it ran)
 
@@ -773,6 +964,7 @@ def _resume(
     progress: bool,
     hook: Callable[[Trainer], None] | None,
     changes: dict[str, Any],
+    verdict: bool = False,
 ) -> TrainResult:
     check_logs(run)  # before anything is written
     saved = Config.from_dict(meta["config"])
@@ -781,6 +973,9 @@ def _resume(
     check_checkpoint(data, run.checkpoint_path)
     require_finite(data["agent"], run.checkpoint_path, "the network or optimizer state")
     cfg = Config.from_dict(data["config"])  # the config the saved state was trained with
+    planned = data["trainer"].get("plan") is not None
+    if planned:  # the plan's schedule is the checkpoint's (config.json may be a step ahead)
+        saved = saved.replace(pretrain_updates=cfg.pretrain_updates, steps=cfg.steps)
     if saved.replace(**{k: getattr(cfg, k) for k in RESUME_CHANGES}) != cfg:
         raise ValueError(f"{run.checkpoint_path}: config differs from {run.config_path}")
     # changes made by an earlier resume that stopped before its first checkpoint, then these
@@ -796,14 +991,23 @@ def _resume(
         demo_settings, episodes = load_demos(meta["demos"])
         if demo_settings != settings:
             raise ValueError(f"{meta['demos']}: settings differ from the run's")
+    scores = [float(ep.score) for ep in episodes]
+    holdout = None
+    if planned:  # the same held-out states and training pieces as the run began with
+        pieces, pairs, actions = split_demos(episodes, HOLDOUT, seed=cfg.seed)
+        stack = cfg.frame_stack if settings.kind == "atari" else 1
+        holdout = (stacked_states(episodes, pairs, stack), actions)
+        episodes = pieces
     display = ProgressDisplay(progress)
     trainer = Trainer(new, run, settings, episodes, torch.device(device), display)
     trainer.load_checkpoint(data)
+    trainer.holdout, trainer.meta = holdout, meta
+    trainer.demo_scores = scores if verdict else []
     del data  # its tensors map the checkpoint file: unmap it before it is replaced
     check_space(run)
     snapshot = _Snapshot(run)
     try:
-        return _resume_writing(run, trainer, meta, saved, cfg, new, hook)
+        return _resume_writing(run, trainer, meta, saved, cfg, new, hook, verdict)
     except (OSError, RuntimeError) as e:
         if disk_error(e, run.path) is not None:
             snapshot.restore()
@@ -818,6 +1022,7 @@ def _resume_writing(
     cfg: Config,
     new: Config,
     hook: Callable[[Trainer], None] | None,
+    verdict: bool = False,
 ) -> TrainResult:
     """The part of a resume that writes to the run's folder."""
     if new.steps != cfg.steps:  # beta goes on from where it is to 1 at the new end
@@ -830,15 +1035,21 @@ def _resume_writing(
             {"update": trainer.updates, "step": trainer.steps, **diff}
         )
         run.write_config(meta)
+    if trainer.plan is not None:  # config.json's plan as the checkpoint has it
+        trainer.write_meta()
     trainer.hook = hook
-    run.open_logs(purge_update=trainer.updates, purge_step=trainer.steps,
-                  purge_eval=-1 if trainer.last_eval is None else trainer.last_eval)
+    run.open_logs(
+        purge_update=trainer.updates,
+        purge_step=trainer.steps,
+        purge_eval=-1 if trainer.last_eval is None else trainer.last_eval,
+    )
     trainer.progress.print(
         f"resuming {run.path} at update {trainer.updates}, step {trainer.steps} "
         f"({meta.get('preset', 'custom')})"
         + (f", now to {new.steps} steps" if new.steps != cfg.steps else "")
     )
-    return _run(trainer, f"{meta.get('preset', 'custom')} on {trainer.settings.display_name}")
+    title = f"{meta.get('preset', 'custom')} on {trainer.settings.display_name}"
+    return _run(trainer, title, verdict)
 
 
 def _describe(cfg: Config, settings: EnvSettings, preset: str, demos: Any, why: str) -> str:
