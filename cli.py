@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import math
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -712,6 +713,31 @@ def _config_options(fn: Callable[..., Any]) -> Callable[..., Any]:
     return fn
 
 
+def _budget(
+    hours: float | None, minutes: float | None, resume_dir: str | None, overrides: dict[str, Any]
+) -> float | None:
+    """The --hours / --minutes budget in hours (None: a fixed schedule), its conflicts refused."""
+    if hours is not None and minutes is not None:
+        raise click.ClickException("--hours and --minutes both give the budget: give one")
+    given = "--hours" if hours is not None else "--minutes"
+    budget = hours if hours is not None else None if minutes is None else minutes / 60
+    if budget is None:
+        return None
+    if budget <= 0:
+        raise click.BadParameter("must be more than 0", param_hint=f"'{given}'")
+    if resume_dir is not None:
+        raise click.ClickException(
+            f"{given} with --resume: a resumed run continues its own plan; leave {given} out"
+        )
+    for name in ("pretrain_updates", "steps"):
+        if name in overrides:
+            raise click.ClickException(
+                f"{given} conflicts with --{name.replace('_', '-')}: the plan chooses "
+                "the pre-training updates and the steps"
+            )
+    return budget
+
+
 def _warn_versions(path: str | None) -> None:
     """Print a warning line for each package whose version differs from the demo file's."""
     from datasets.provenance import version_warnings
@@ -757,6 +783,23 @@ def _warn_versions(path: str | None) -> None:
     "thread per job.",
 )
 @click.option("--bf16", "bf16_alias", is_flag=True, hidden=True, help="= --precision bf16.")
+@click.option(
+    "--hours",
+    type=FiniteRange(0.0, math.inf, "a number of hours"),
+    help="Plan the run to end within H hours on this machine: it measures its own speed, "
+    "pre-trains until the greedy agreement with held-out demo states stops improving, then "
+    "interacts for the rest (dqfd/plan.py). Replaces --pretrain-updates and --steps.",
+)
+@click.option(
+    "--minutes", type=FiniteRange(0.0, math.inf, "a number of minutes"), help="--hours in minutes."
+)
+@click.option(
+    "--verdict/--no-verdict",
+    default=True,
+    show_default=True,
+    help="End a run on demos with greedy games (whole, unless --eval-max-steps cuts them) "
+    "against the demonstrator's scores in the demo file.",
+)
 @_config_options
 @interrupt_exits(
     lambda kw: "stopped before a checkpoint was written; the run's last checkpoint, if any, "
@@ -772,13 +815,18 @@ def train(
     quiet: bool,
     threads: int | str,
     bf16_alias: bool,
+    hours: float | None,
+    minutes: float | None,
+    verdict: bool,
     **fields: Any,
 ) -> None:
     """Train DQfD (or one of the paper's baselines, by --preset) on a demo file.
 
     Pre-trains for --pretrain-updates on the demos alone, then plays --steps environment
-    steps with one prioritized update each. Ctrl-C writes a checkpoint; --resume RUN_DIR
-    continues it, and --resume RUN_DIR --steps N trains a run on to N steps.
+    steps with one prioritized update each; --hours H plans both to fit H hours here. A run
+    on demos ends with its verdict against the demonstrator. Ctrl-C writes a checkpoint;
+    --resume RUN_DIR continues it (a planned run, its plan), and --resume RUN_DIR --steps N
+    trains a run on to N steps.
     """
     import torch
 
@@ -800,6 +848,7 @@ def train(
             other = overrides["precision"]
             raise click.ClickException(f"--bf16 conflicts with --precision {other}")
         overrides["precision"] = "bf16"
+    budget = _budget(hours, minutes, resume_dir, overrides)
     dev = resolve_device(device)
     if resume_dir is not None:
         from pathlib import Path
@@ -811,7 +860,7 @@ def train(
         meta = check_resume(resume_dir, dev, preset, demos, overrides)  # the refusals first
         _warn_versions(meta.get("demos") if meta["config"].get("use_demos", True) else None)
         result = resume(resume_dir, device=dev, progress=not quiet, preset=preset, demos=demos,
-                        options=overrides)  # fmt: skip
+                        options=overrides, verdict=verdict)  # fmt: skip
     else:
         from dqfd.config import preset as make_preset
         from dqfd.train import train as run_training
@@ -820,7 +869,8 @@ def train(
         cfg = make_preset(name, **overrides)
         out = out or f"runs/{name}-{cfg.seed}"
         _warn_versions(demos if cfg.use_demos else None)
-        result = run_training(cfg, out, demos, device=dev, preset=name, progress=not quiet)
+        result = run_training(cfg, out, demos, device=dev, preset=name, progress=not quiet,
+                              hours=budget, verdict=verdict)  # fmt: skip
     n = len(result.returns)
     tail = f", mean return {sum(result.returns) / n:.1f} over {n} episodes" if n else ""
     state = "interrupted" if result.interrupted else "done"
@@ -853,6 +903,11 @@ def train(
 @click.option("--seed", type=click.IntRange(0, SEED_MAX), default=0, show_default=True)
 @click.option("--max-steps", type=click.IntRange(min=1), help="Cut each episode after N steps.")
 @click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda.")
+@click.option(
+    "--against",
+    type=click.Path(dir_okay=False),
+    help="Demo file whose episodes the games are judged against.  [default: the run's own]",
+)
 @one_line_errors
 def eval_command(
     checkpoint: str,
@@ -862,10 +917,28 @@ def eval_command(
     seed: int,
     max_steps: int | None,
     device: str,
+    against: str | None,
 ) -> None:
-    """Play EPISODES episodes of a trained run (RUN_DIR, model.pt or checkpoint.pt)."""
+    """Play EPISODES episodes of a trained run (RUN_DIR, model.pt, model-best.pt or
+    checkpoint.pt), then the verdict against the demonstrator (the run's demo file, or
+    --against FILE)."""
+    from pathlib import Path
+
+    from datasets.reader import DemoFileError
     from dqfd.device import resolve_device
-    from dqfd.evaluate import evaluate
+    from dqfd.evaluate import evaluate, load_network, run_demo_file
+    from dqfd.verdict import Verdict, cut_games, demo_scores
+
+    demos = against or run_demo_file(checkpoint)
+    scores = None
+    if demos is not None and (against is not None or Path(demos).exists()):
+        settings = load_network(checkpoint)[2]
+        try:  # before any game is played
+            scores = demo_scores(demos, settings)
+        except (ValueError, OSError, DemoFileError) as e:
+            if against is None:
+                raise
+            raise click.ClickException(f"--against: {e}") from None
 
     def show(k: int, score: float, length: int) -> None:
         click.echo(f"  episode {k + 1}/{episodes}: {score:g} points, {length} steps", err=True)
@@ -875,6 +948,10 @@ def eval_command(
         f"{checkpoint}: {episodes} episodes, mean {r.mean:.1f}, std {r.std:.1f}, "
         f"best {r.best:g} (eps {r.eps:g})"
     )
+    if scores is not None:
+        click.echo(Verdict(scores, r.scores, cut_games(r.lengths, max_steps)).text())
+    elif demos is not None:
+        click.echo(f"no verdict: the run's demo file {demos} is missing; give --against FILE")
     if video:
         click.echo(f"video: {video}")
 

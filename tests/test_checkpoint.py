@@ -78,7 +78,7 @@ def test_a_damaged_checkpoint_is_not_resumed(run: Path) -> None:
     ck = run / "checkpoint.pt"
     flip_4k_in_the_middle(ck)  # the bytes land in the replay buffer or the network: no matter
     digest = sha256(ck)
-    line = one_line_error(["train", "--resume", str(run), "--quiet"])
+    line = one_line_error(["train", "--no-verdict", "--resume", str(run), "--quiet"])
     assert f"{ck}: damaged checkpoint: " in line and "does not match its checksum" in line
     assert sha256(ck) == digest
 
@@ -103,7 +103,7 @@ def test_a_state_that_is_not_finite_is_not_resumed(run: Path) -> None:
     torch.save(data, ck)
     verify_file(ck)
     digest = sha256(ck)
-    line = one_line_error(["train", "--resume", str(run), "--quiet", "--steps", "60"])
+    line = one_line_error(["train", "--no-verdict", "--resume", str(run), "--quiet", "--steps", "60"])
     assert "the network or optimizer state is not finite (NaN or infinity in optimizer/state/" in (
         line
     )

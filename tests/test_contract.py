@@ -197,7 +197,7 @@ def test_train_refuses_a_batch_that_cannot_fit(
 ) -> None:
     monkeypatch.setattr("dqfd.memory.available_bytes", lambda: 8 * 10**9)
     out = tmp_path / "run"
-    result = run("train", "--demos", str(V1), "--out", str(out), "--quiet",
+    result = run("train", "--no-verdict", "--demos", str(V1), "--out", str(out), "--quiet",
                  "--batch-size", "100000", "--precision", precision)  # fmt: skip
     assert result.exit_code == 1
     assert error_line(result) == (
@@ -213,7 +213,7 @@ def test_train_refuses_non_finite_numbers(flag: str, value: str, tmp_path: Path)
     from dqfd.config import Config
 
     out = tmp_path / "run"
-    result = run("train", "--demos", str(V1), "--out", str(out), "--quiet", flag, value)
+    result = run("train", "--no-verdict", "--demos", str(V1), "--out", str(out), "--quiet", flag, value)
     assert result.exit_code == 2
     assert f"Invalid value for '{flag}': {value} is not a finite number" in error_line(result)
     assert not out.exists()

@@ -235,7 +235,7 @@ def test_imported_file_trains(tmp_path, played):
     out = tmp_path / "demos.h5"
     import_trial(label, "breakout", out)
     run = tmp_path / "run"
-    args = ["train", "--demos", str(out), "--pretrain-updates", "2", "--steps", "4"]
+    args = ["train", "--no-verdict", "--demos", str(out), "--pretrain-updates", "2", "--steps", "4"]
     args += ["--batch-size", "4", "--replay-capacity", "50", "--n-step", "3", "--device", "cpu"]
     r = CliRunner().invoke(main, [*args, "--quiet", "--out", str(run)])
     assert r.exit_code == 0, r.output

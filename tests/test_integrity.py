@@ -233,7 +233,7 @@ def test_version_differences_warn_one_line_each(copy: Path, tmp_path: Path) -> N
     assert code == 0 and json.loads(out)["version_warnings"] == [w[9:] for w in expected]
     result = CliRunner().invoke(
         main,
-        ["train", "--demos", str(copy), "--out", str(tmp_path / "run"), "--quiet",
+        ["train", "--no-verdict", "--demos", str(copy), "--out", str(tmp_path / "run"), "--quiet",
          "--pretrain-updates", "1", "--steps", "0", "--batch-size", "2", "--replay-capacity", "20"],
     )  # fmt: skip
     assert result.exit_code == 0, result.output

@@ -246,7 +246,7 @@ def test_cli_precision_flag_alias_header_and_resume_refusal(tmp_path):
     demos = write_demos(tmp_path / "c.h5", "CartPole-v1", 2, max_steps=40)
     runner = CliRunner()
     out = tmp_path / "run"
-    args = ["train", "--demos", str(demos), "--out", str(out), "--device", "cpu",
+    args = ["train", "--no-verdict", "--demos", str(demos), "--out", str(out), "--device", "cpu",
             "--pretrain-updates", "5", "--steps", "10", "--mlp-hidden", "16"]  # fmt: skip
     res = runner.invoke(main, [*args, "--bf16", "--precision", "fp32"])
     assert res.exit_code == 1 and "--bf16 conflicts with --precision fp32" in res.output
@@ -254,10 +254,10 @@ def test_cli_precision_flag_alias_header_and_resume_refusal(tmp_path):
     assert res.exit_code == 0, res.output
     assert "precision: bf16 (--precision bf16)" in res.output
     assert json.loads((out / "config.json").read_text())["config"]["precision"] == "bf16"
-    res = runner.invoke(main, ["train", "--resume", str(out), "--precision", "fp32"])
+    res = runner.invoke(main, ["train", "--no-verdict", "--resume", str(out), "--precision", "fp32"])
     assert res.exit_code == 1 and "Traceback" not in res.output
     assert "--precision fp32: this run trains in bf16" in res.output
-    res = runner.invoke(main, ["train", "--resume", str(out), "--precision", "bf16", "--quiet",
+    res = runner.invoke(main, ["train", "--no-verdict", "--resume", str(out), "--precision", "bf16", "--quiet",
                                "--steps", "15"])  # fmt: skip
     assert res.exit_code == 0, res.output
 

@@ -77,7 +77,7 @@ COMMANDS = {  # what reads model.pt or checkpoint.pt, and how a user types it
     "record --policy": lambda run: ["record", "--game", "CartPole-v1", "--policy",
                                     str(run / "model.pt"), "--headless", "--episodes", "1",
                                     "--out", str(run.parent / "rec.h5")],  # fmt: skip
-    "train --resume": lambda run: ["train", "--resume", str(run)],
+    "train --resume": lambda run: ["train", "--no-verdict", "--resume", str(run)],
 }
 READS = {"eval": "model.pt", "eval model.pt": "model.pt", "watch": "model.pt",
          "record --policy": "model.pt", "train --resume": "checkpoint.pt"}  # fmt: skip
