@@ -79,7 +79,7 @@ def output_problem(path: str | os.PathLike, what: str = "demo file") -> str | No
         return f"is a folder, not a {what}"
     try:
         mode = p.stat().st_mode
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):  # not there (or under a file: below)
         mode = None
     except OSError as e:
         return f"cannot be looked at ({e.strerror or e})"

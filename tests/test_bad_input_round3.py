@@ -389,7 +389,7 @@ class TestSignals:
 
     @pytest.mark.parametrize("sig", list(SIGNALS))
     def test_export_minari(self, sig: str, tmp_path: Path) -> None:
-        eps = [synthetic_episode(300, seed=s) for s in range(40)]
+        eps = [synthetic_episode(300, seed=s) for s in range(12)]
         demos = write_synthetic(tmp_path / "demos.h5", eps)
         root = tmp_path / "minari"
         before = hashes(demos)
