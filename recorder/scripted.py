@@ -319,10 +319,11 @@ def freeway(env: Any) -> Policy:
 # RIGHT/DOWN raise 32/34 by 4 a step, LEFT/UP lower them, and on the screen our boxer's left
 # edge is at column x + 5 and its top at row y + 38, the opponent's right edge at x + 16 and
 # its top at y + 37 (within 2-5 pixels over 600 random steps; the arms move). Byte 57 (found
-# by diffing RAM with and without FIRE) is our punching arm's reach: 0 at rest, 68-72 two
+# by diffing RAM with and without FIRE) is our punching arm's reach: 0 at rest, 68-72 3-4
 # steps after FIRE, back by 8 a step once FIRE is released; while FIRE is held it stays out.
-# Boxers stay in x 30..101 and y 3..87. A punch lands when our y is about 10 above the
-# opponent's (the arm nearer its head) and x is 14..28 apart (2 points close up, 1 far).
+# Boxers stay in x 30..101 and y 3..87. Where to stand was found by a grid search over whole
+# games: 16 units of x beside the opponent and 10 above it (gap 12-20 and height 8-12 above
+# all win by knockout; 6 above, or below it, land few punches and lose or draw).
 BOXING_PLAYER_X, BOXING_PLAYER_Y, BOXING_ENEMY_X, BOXING_ENEMY_Y = 32, 34, 33, 35
 BOXING_CLOCK, BOXING_SCORE, BOXING_ENEMY_SCORE, BOXING_ARM = 17, 18, 19, 57
 _BX_X, _BX_Y = (30, 101), (3, 87)

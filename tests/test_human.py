@@ -164,7 +164,7 @@ def test_play_minutes_records_whole_episodes_until_the_play_is_reached(tmp_path)
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (("--policy", "human:tetris"), "unknown human game 'tetris'; known: breakout, freeway"),
+        (("--policy", "human:tetris"), "unknown human game 'tetris'; known: boxing, breakout"),
         (("--policy", "human:pong:wizard"), "unknown skill 'wizard'; known: average, novice"),
         (("--game", "breakout", "--policy", "human:pong"), "human:pong plays Pong, not Breakout"),
         (("--play-minutes", "0"), "Invalid value for '--play-minutes'"),
@@ -195,3 +195,36 @@ def test_resolve_policy_defaults_to_average_and_plays_in_any_env_it_is_given():
         action = policy(obs, info)
         assert 0 <= action < env.action_space.n
         obs, _, _, _, info = env.step(action)
+
+
+def test_boxing_player_is_seeded_holds_keys_and_trades_punches():
+    settings = settings_for("boxing", max_episode_frames=1200)  # 300 of a game's 1,780 steps
+    env = make_env(settings)
+    player = HumanPlayer("boxing", "average", env, seed=0)
+    a, b, a2 = (rollout(settings, player, s, "t", env=env) for s in (0, 1, 0))
+    assert np.array_equal(a.actions, a2.actions) and a.score == a2.score  # same seed, same game
+    assert not np.array_equal(a.actions, b.actions)
+    other = rollout(settings, HumanPlayer("boxing", "average", env, seed=1), 0, "t", env=env)
+    assert not np.array_equal(other.actions, a.actions)  # the recorder's seed matters too
+    for ep in (a, b):
+        r = runs(ep.actions)
+        assert r[:-1].min() >= MIN_HOLD_STEPS and len(r) > 30
+        fires = np.isin(ep.actions, [1, *range(10, 18)])  # FIRE alone or with a direction
+        assert fires.mean() > 0.05  # it punches
+    # it lands punches and takes them: the scripted demonstrator is 13-30 up by now, NOOP -6
+    won, lost = a.rewards[a.rewards > 0].sum(), -a.rewards[a.rewards < 0].sum()
+    assert won >= 4 and lost >= 3, (won, lost)  # measured 7 and 8
+    assert -15 <= a.score < 13, a.score
+
+
+def test_boxing_through_the_cli(tmp_path):
+    r, out = record(tmp_path, "boxing", "--max-minutes", "0.5")  # 450 steps
+    assert r.exit_code == 0, r.output
+    assert validate(out).ok
+    with DemoFile(out) as demos:
+        (info,) = demos.episodes
+        ep = demos.load(0)
+    assert info.source == "policy:human:boxing:average" and ep.length > 400
+    assert runs(ep.actions)[:-1].min() >= MIN_HOLD_STEPS
+    factory, source = resolve_policy("human:boxing:expert", settings_for("boxing"), seed=0)
+    assert source == "policy:human:boxing:expert"

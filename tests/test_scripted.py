@@ -1,4 +1,4 @@
-"""Scripted Atari demonstrators that read RAM: Pong, Freeway, and Breakout's serve.
+"""Scripted Atari demonstrators that read RAM: Pong, Freeway, Boxing, and Breakout's serve.
 
 Pong and Freeway record headless through `dqfd record` and check the score: a whole game of
 Pong (1-3 s), the first 450 steps of Freeway (a whole game takes 3-9 s on this machine).
@@ -17,6 +17,11 @@ from datasets.episode import rollout
 from datasets.reader import DemoFile
 from datasets.validate import validate
 from recorder.scripted import (
+    BOXING_ARM,
+    BOXING_ENEMY_SCORE,
+    BOXING_PLAYER_X,
+    BOXING_PLAYER_Y,
+    BOXING_SCORE,
     BREAKOUT_BALL_Y,
     FREEWAY_CHICKEN_Y,
     PONG_PADDLE,
@@ -128,3 +133,47 @@ def test_breakout_waits_with_fire_so_every_serve_follows_from_the_screen():
     # No endless loop without points (one lasted 8,000 steps before the stall dead band).
     scoring = np.flatnonzero(ep.rewards)
     assert np.diff(np.concatenate([[0], scoring, [ep.length]])).max() < 1000
+
+
+def test_boxing_ram_moves_with_the_keys_and_the_arm_with_fire():
+    env = make_env(settings_for("boxing"))
+    env.reset(seed=0)
+    noop, fire, right, down = _action_ids(env, "NOOP", "FIRE", "RIGHT", "DOWN")
+
+    def after(action: int, n: int) -> np.ndarray:
+        for _ in range(n):
+            env.step(action)
+        return env.ale.getRAM().astype(int)
+
+    ram = after(noop, 1)
+    moved = after(right, 3)  # 4 units a step, unless the opponent is in the way
+    assert moved[BOXING_PLAYER_X] - ram[BOXING_PLAYER_X] >= 8, (ram[32:36], moved[32:36])
+    lowered = after(down, 3)
+    assert lowered[BOXING_PLAYER_Y] - moved[BOXING_PLAYER_Y] >= 8
+    assert after(noop, 12)[BOXING_ARM] == 0
+    assert after(fire, 4)[BOXING_ARM] >= 64  # out within 3-4 steps of FIRE (frame phase)
+    assert 0 < after(noop, 2)[BOXING_ARM] < 64  # and comes back once it is released
+    assert after(noop, 10)[BOXING_ARM] == 0
+
+
+def test_boxing_outpunches_the_computer_where_noop_and_random_do_not():
+    # 300 steps (a game is 1,780, or less by knockout); measured 13-30 on seeds 0-3
+    settings = settings_for("boxing", max_episode_frames=1200)
+    env = make_env(settings)
+    rng = np.random.default_rng(0)
+    scripted = rollout(settings, make_scripted("boxing", env), 0, "t", env=env)
+    ram = env.ale.getRAM()
+    # the scores in RAM are BCD and agree with the rewards
+    ours, theirs = (int(f"{ram[a]:x}") for a in (BOXING_SCORE, BOXING_ENEMY_SCORE))
+    assert ours - theirs == scripted.score and ours > 2 * theirs, (ours, theirs)
+    noop = rollout(settings, lambda obs, info: 0, 0, "t", env=env)
+    random = rollout(settings, lambda obs, info: int(rng.integers(18)), 0, "t", env=env)
+    assert scripted.score >= 15, scripted.score  # measured 28
+    assert noop.score < 0 and random.score <= 3, (noop.score, random.score)  # -6, -1
+
+
+def test_boxing_wins_by_knockout_through_the_cli(tmp_path):
+    info, ep = record(tmp_path, "boxing")
+    # knockout at 100 points, before the 2-minute clock (1,780 steps); measured 84 in 1,209
+    assert info.end_reason == "game_over" and ep.length < 1500, ep.length
+    assert info.score >= 60, info.score
