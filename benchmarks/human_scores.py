@@ -1,6 +1,6 @@
 """Scores of the simulated human players (recorder/human.py) against published human scores.
 
-    .venv/bin/python -m benchmarks.human_scores [--games pong,breakout,freeway]
+    .venv/bin/python -m benchmarks.human_scores [--games pong,breakout,freeway,boxing]
         [--skills average,novice,expert] [--episodes 12] [--set noise=1.2 ...]
 
 Plays whole games headless at full speed (episode seeds 0..N-1, recorder seed 0, the
@@ -32,7 +32,7 @@ def play(game: str, skill: str, episodes: int, changes: dict[str, float]) -> lis
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--games", default="pong,breakout,freeway")
+    p.add_argument("--games", default="pong,breakout,freeway,boxing")
     p.add_argument("--skills", default="average,novice,expert")
     p.add_argument("--episodes", type=int, default=12)
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")

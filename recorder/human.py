@@ -1,7 +1,7 @@
 """Simulated human players: a scripted demonstrator seen and played through a model of a person.
 
 `make_human(game, skill, env, seed)` returns a policy `(obs, info) -> action` for Pong,
-Freeway or Breakout. Every step the scripted demonstrator (recorder/scripted.py) decides
+Freeway, Breakout or Boxing. Every step the scripted demonstrator (recorder/scripted.py) decides
 what the perfect player would press on the screen as the person perceives it (late and
 misjudged); the person presses it, holds keys for at least a tap, and looks away at times:
 
@@ -36,6 +36,8 @@ misjudged); the person presses it, holds keys for at least a tap, and looks away
   left to fly; Freeway's cars are seen at a distance from the chicken's column that is off
   by a fraction e (drawn per car pass, sd 0.01 at average), an error in time-to-contact that
   is proportional to it (Weber-like, as time-to-contact judgements are; Tresilian 1999).
+  Boxing's opponent is seen late and carried forward as the ball is (its x and y, within
+  the ring), with noise of sd 2 RAM units (half a step's move) at average.
   Noise on what is perceived, rather than on a predicted target, keeps the demonstrators
   untouched and makes near things (the ball at the paddle) seen better than far ones.
 - **Attention lapses.** When free to act, the player looks away at `lapses_per_min` on
@@ -50,9 +52,10 @@ misjudged); the person presses it, holds keys for at least a tap, and looks away
 - **Skill.** `novice`, `average` (default) and `expert` scale reaction time, noise and lapses.
   `average` is calibrated so that the mean score over 12 games (seeds 0-11) sits near the
   human tester's score of Mnih et al. 2015 (Nature DQN), Extended Data Table 2: Pong 9.3,
-  Breakout 31.8, Freeway 29.6 (as reported there for the human tester). The parameters that
-  set the score (each game's noise scale, the lapse rate, the reaction time within the band
-  above) were tuned against those; the holds are the measured human values.
+  Breakout 31.8, Freeway 29.6, Boxing 4.3 (as reported there for the human tester). The
+  parameters that set the score (each game's noise scale, the lapse rate, the reaction time
+  within the band above; Boxing's punch cue) were tuned against those; the holds are the
+  measured human values.
 
 Measured (`python -m benchmarks.human_scores`, 12 games, seeds 0-11, recorder seed 0):
 
@@ -66,6 +69,9 @@ Measured (`python -m benchmarks.human_scores`, 12 games, seeds 0-11, recorder se
     freeway   expert   6      30.2   27     32
     pong      novice   6      -1.0   -5     8
     pong      expert   6      7.8    3      10
+    boxing    average  12     5.0    -10    13     4.3
+    boxing    novice   6      -6.2   -17    0
+    boxing    expert   6      1.5    -10    12
 
 Pong: the scripted demonstrator's exact plans rely on one-step moves (a two-step tap moves
 the paddle's controller 46 units, the paddle's reach is 19), and with taps of 2+ steps it
@@ -75,6 +81,14 @@ scale (sd 0.25 RAM units; positions are whole units, so below about 0.2 it round
 is what sets the score: sd 1 gives about -1, sd 0.5 about 0 to 3, sd 0.25 7.5. Expert is
 only a little better than average at this scale (its noise rounds away; its quicker
 reactions and fewer lapses are what remain).
+
+Boxing: the scripted demonstrator (stand 16 beside and 10 above the opponent, punch within
+6 units of there) wins by knockout; through the model it lost (about -11 over 4 games at
+sd 0: seen late, an opponent that moves in bursts is out of place, and the computer
+counter-punches). The simulated person punches on a looser cue, within `_BX_HUMAN_REACH` =
+10 units of the spot (calibrated), which brings average to 2-6 for noise sd 0-2. The noise
+scale (sd 2) matters less than elsewhere (sd 0: 5.8, 2: 5.0, 4: 0.7 over 12 games), games
+vary by about 6 points, and expert does not beat average over 12 games (1.8 vs 5.0).
 """
 
 from __future__ import annotations
