@@ -595,9 +595,10 @@ def _load_checkpoint_policy(path: str, settings: Any) -> Any:
 @click.option("--rgb/--no-rgb", default=False, help="Also store the full-resolution screen.")
 @click.option(
     "--policy",
-    help="Record a policy instead of the keyboard: random, scripted:<name> (breakout, "
-    "cartpole, freeway, mountaincar, pong), human:<game>[:novice|average|expert] (a "
-    "simulated person; games breakout, freeway, pong; default average), or a checkpoint.",
+    help="Record a policy instead of the keyboard: random, scripted:<name> (boxing, "
+    "breakout, cartpole, freeway, mountaincar, pong), human:<game>[:novice|average|expert] "
+    "(a simulated person; games boxing, breakout, freeway, pong; default average), or a "
+    "checkpoint.",
 )
 @click.option("--headless", is_flag=True, help="No window, full speed (needs --policy).")
 @interrupt_exits(lambda kw: f"every episode finished before Ctrl-C is saved in {kw['out']}")

@@ -55,6 +55,7 @@ class Plan:
     step_s: float = 0.0  # seconds per greedy acted step (no update), calibrated
     check_s: float = 0.0  # seconds per agreement check, calibrated
     eval_game_steps: int = 0  # steps an evaluation game is priced at
+    final_eval: bool = False  # the run ends with an evaluation (a schedule, or the verdict)
     holdout_states: int = 0
     cap: int = 0  # pre-training updates at most
     check_every: int = 100
@@ -104,21 +105,29 @@ class Plan:
     def eval_cost(self, games: int) -> float:
         return games * self.eval_game_steps * self.step_s
 
+    def evaluations(self, cfg: Config, update: int, steps: int) -> int:
+        """Evaluations still due when pre-training ends at `update` and `steps` follow: the
+        end of pre-training's and the schedule's (with `eval_every`), and the last one."""
+        n = int(self.final_eval)
+        if cfg.eval_every:
+            n += 1 + (update + steps) // cfg.eval_every - update // cfg.eval_every
+        return n
+
+    def cost(self, cfg: Config, update: int, steps: int) -> float:
+        """Seconds that `steps` interaction steps and the evaluations due take."""
+        return steps * self.step_cost() + self.evaluations(cfg, update, steps) * self.eval_cost(
+            cfg.eval_games
+        )
+
     def decide_steps(self, cfg: Config, update: int, used_s: float) -> int:
-        """Interaction steps that fit what is left of the budget after `used_s`, pre-training
-        having ended at `update`; the evaluations still due are priced (the end of
-        pre-training's, the schedule's and the last)."""
+        """The most interaction steps whose cost fits what is left of the budget after
+        `used_s` (less RESERVE_S), pre-training having ended at `update`."""
         left = self.budget_s - used_s - RESERVE_S
-        game = self.eval_cost(cfg.eval_games)
-        steps = 0
-        for _ in range(4):  # the evaluation count depends on the steps: settle it
-            evals = 2 + (
-                (update + steps) // cfg.eval_every - update // cfg.eval_every
-                if cfg.eval_every
-                else 0
-            )
-            steps = max(0, int((left - evals * game) / self.step_cost()))
-        return steps
+        lo, hi = 0, max(0, int(left / self.step_cost())) + 1  # cost(lo) fits or lo = 0
+        while hi - lo > 1:  # the cost grows with the steps: bisect for the last that fits
+            mid = (lo + hi) // 2
+            lo, hi = (mid, hi) if self.cost(cfg, update, mid) <= left else (lo, mid)
+        return lo
 
     def decide(self, cfg: Config, update: int, used_s: float) -> None:
         """Record the end of pre-training at `update` and the steps that follow."""

@@ -690,7 +690,7 @@ def _train(
         raise ValueError(f"preset {preset} needs demos: give --demos FILE")
     if hours is not None and not (hours > 0 and math.isfinite(hours)):
         raise ValueError(f"--hours must be a positive number, got {hours}")
-    if hours is not None and (demos is None or not cfg.use_demos or not cfg.needs_demos):
+    if hours is not None and (demos is None or not cfg.use_demos or not cfg.pretrain_updates):
         raise ValueError(
             f"--hours plans pre-training on demos: preset {preset} "
             + ("has no demos to pre-train on" if demos is None else "does not pre-train")
@@ -736,7 +736,7 @@ def _train(
 
         def prepare() -> None:  # under the run's Ctrl-C handling; a stop waits for its end
             if hours is not None:
-                start_plan(trainer, hours, episodes)
+                start_plan(trainer, hours, episodes, verdict)
             elif cfg.total_updates * SLOWEST_UPDATE_S > LONG_RUN_S:
                 warn_long_run(trainer)
 
@@ -777,11 +777,12 @@ def measure_speeds(trainer: Trainer) -> tuple[float, float, float]:
     return update_s, step_s, check_s
 
 
-def start_plan(trainer: Trainer, hours: float, episodes: list[Any]) -> None:
+def start_plan(trainer: Trainer, hours: float, episodes: list[Any], verdict: bool) -> None:
     """Calibrate, make the --hours plan, say it and write it to config.json."""
     cfg = trainer.cfg
     trainer.clock = Clock()
-    plan = Plan(budget_s=hours * 3600.0, holdout_states=len(trainer.holdout[1]))
+    plan = Plan(budget_s=hours * 3600.0, holdout_states=len(trainer.holdout[1]),
+                final_eval=bool(cfg.eval_every or verdict))  # fmt: skip
     trainer.plan = plan
     plan.agreement.append([trainer.updates, agreement(trainer.agent, *trainer.holdout)])
     update_s, step_s, check_s = measure_speeds(trainer)
