@@ -103,7 +103,8 @@ def test_a_state_that_is_not_finite_is_not_resumed(run: Path) -> None:
     torch.save(data, ck)
     verify_file(ck)
     digest = sha256(ck)
-    line = one_line_error(["train", "--no-verdict", "--resume", str(run), "--quiet", "--steps", "60"])
+    line = one_line_error(["train", "--no-verdict",
+                           "--resume", str(run), "--quiet", "--steps", "60"])
     assert "the network or optimizer state is not finite (NaN or infinity in optimizer/state/" in (
         line
     )

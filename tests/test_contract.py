@@ -213,7 +213,8 @@ def test_train_refuses_non_finite_numbers(flag: str, value: str, tmp_path: Path)
     from dqfd.config import Config
 
     out = tmp_path / "run"
-    result = run("train", "--no-verdict", "--demos", str(V1), "--out", str(out), "--quiet", flag, value)
+    result = run("train", "--no-verdict",
+                 "--demos", str(V1), "--out", str(out), "--quiet", flag, value)
     assert result.exit_code == 2
     assert f"Invalid value for '{flag}': {value} is not a finite number" in error_line(result)
     assert not out.exists()

@@ -197,7 +197,8 @@ FLAG_CASES: dict[tuple[str, ...], tuple[int, str]] = {
 def test_train_flags_get_one_line_naming_the_flag(flags: tuple[str, ...], tmp_path: Path) -> None:
     code, words = FLAG_CASES[flags]
     out = tmp_path / "run"
-    result = run("train", "--no-verdict", "--demos", str(V1), "--out", str(out), "--pretrain-updates", "2",
+    result = run("train", "--no-verdict",
+                 "--demos", str(V1), "--out", str(out), "--pretrain-updates", "2",
                  "--steps", "0", *flags)  # fmt: skip
     assert result.exit_code == code
     lines = error_lines(result)
@@ -209,7 +210,8 @@ def test_train_flags_get_one_line_naming_the_flag(flags: tuple[str, ...], tmp_pa
 def test_the_batch_memory_refusal_comes_before_the_run_header(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setattr("dqfd.memory.available_bytes", lambda: 8 * 10**9)
     out = tmp_path / "run"
-    result = run("train", "--no-verdict", "--demos", str(V1), "--out", str(out), "--batch-size", "200000")
+    result = run("train", "--no-verdict",
+                 "--demos", str(V1), "--out", str(out), "--batch-size", "200000")
     assert result.exit_code == 1
     assert error_lines(result)[0].startswith("Error: --batch-size 200000: one update needs")
     assert "dqfd train:" not in result.output and not out.exists()
@@ -409,7 +411,8 @@ def test_a_damaged_global_heap_names_the_episode_and_the_report_goes_on(
         shown = [row.split()[0] for row in result.stdout.splitlines() if "policy:test" in row]
         assert shown == ["0", "1", "2"], result.stdout  # the others are still reported
         assert "no" in [r.split()[-1] for r in result.stdout.splitlines() if r.startswith(" 1 ")]
-    result = run("train", "--no-verdict", "--demos", str(path), "--out", str(tmp_path / "run"), "--quiet")
+    result = run("train", "--no-verdict",
+                 "--demos", str(path), "--out", str(tmp_path / "run"), "--quiet")
     assert result.exit_code == 1 and error_lines(result)[0].startswith(f"Error: {path}: ")
 
 
@@ -433,7 +436,8 @@ def test_superblock_damage_at_any_offset_is_named_in_one_line(honest, tmp_path) 
         if run("inspect", str(path)).exit_code == 0:  # unused byte: content proven intact
             continue
         refused += 1
-        train = ["train", "--no-verdict", "--demos", str(path), "--out", str(tmp_path / "r"), "--quiet"]
+        train = ["train", "--no-verdict",
+                 "--demos", str(path), "--out", str(tmp_path / "r"), "--quiet"]
         for args in (["inspect", "--quick", str(path)], ["inspect", "--json", str(path)], train):
             result = run(*args)
             assert result.exit_code == 1, (offset, args, result.output)

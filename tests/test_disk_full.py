@@ -182,7 +182,8 @@ def test_a_resume_that_cannot_write_leaves_the_run_as_it_was(finished_run, monke
     and fails at its checkpoint: config.json and the CSV files are put back byte for byte."""
     before = snapshot(finished_run)
     monkeypatch.setattr("dqfd.checkpoint._disk_write", no_space)
-    r = CliRunner().invoke(main, ["train", "--no-verdict", "--resume", str(finished_run), "--steps", "60",
+    r = CliRunner().invoke(main, ["train", "--no-verdict",
+                                  "--resume", str(finished_run), "--steps", "60",
                                   "--quiet"])  # fmt: skip
     assert r.exit_code == 1 and "Traceback" not in r.output, r.output
     assert r.output.splitlines()[-1] == (
@@ -191,7 +192,8 @@ def test_a_resume_that_cannot_write_leaves_the_run_as_it_was(finished_run, monke
     assert snapshot(finished_run) == before
     assert not list(finished_run.glob("*.tmp")) and not list(finished_run.glob("*.restore"))
     monkeypatch.undo()  # room again: the resume goes through
-    r = CliRunner().invoke(main, ["train", "--no-verdict", "--resume", str(finished_run), "--steps", "60",
+    r = CliRunner().invoke(main, ["train", "--no-verdict",
+                                  "--resume", str(finished_run), "--steps", "60",
                                   "--quiet"])  # fmt: skip
     assert r.exit_code == 0, r.output
 
@@ -204,7 +206,8 @@ def test_a_resume_without_room_for_its_checkpoint_is_refused_before_writing(
     before = snapshot(finished_run)
     usage = shutil.disk_usage(finished_run)
     monkeypatch.setattr("dqfd.train.shutil.disk_usage", lambda p: usage._replace(free=1000))
-    r = CliRunner().invoke(main, ["train", "--no-verdict", "--resume", str(finished_run), "--steps", "60",
+    r = CliRunner().invoke(main, ["train", "--no-verdict",
+                                  "--resume", str(finished_run), "--steps", "60",
                                   "--quiet"])  # fmt: skip
     assert r.exit_code == 1 and "Traceback" not in r.output, r.output
     line = r.output.splitlines()[-1]

@@ -180,6 +180,7 @@ def breakout_runs(tmp_path_factory) -> dict[str, Path]:
 # updates 251-300 alone (5 metric rows) one seed's J_DQ moved by up to 25% between bf16 and
 # fp32, as much as between two seeds: a bar on that one number fails by chance.
 SEED_SPREAD = {"dq": 0.15, "nstep": 0.10, "supervised": 0.10}
+AGREEMENT_FLOOR = 0.80  # greedy agreement bf16 vs fp32; measured spread in the test below
 
 
 def test_bf16_learns_as_fp32_does(breakout_runs):
@@ -193,7 +194,12 @@ def test_bf16_learns_as_fp32_does(breakout_runs):
     nets = {p: load_network(run)[0] for p, run in breakout_runs.items()}
     a, b = greedy(nets["fp32"], states), greedy(nets["bf16"], states)
     print(f"greedy agreement on {len(states)} demo states: {np.mean(a == b):.3f}")
-    assert np.mean(a == b) >= 0.90
+    # The bound is the spread measured for this fixture (seeds 0-5, 2026-12-24, AMD EPYC with
+    # AVX512-BF16 natively and under the AVX2-only emulation, where bf16 is emulated): two fp32
+    # runs of different seeds agree on 0.851-0.946 of the states, bf16 and fp32 of one seed on
+    # 0.823-0.957 (seed 3: 0.90 natively, 0.891 emulated). bf16 must agree about as well as
+    # another seed would: 0.80 sits under every measured pair.
+    assert np.mean(a == b) >= AGREEMENT_FLOOR
     # After 300 updates the greedy action is mostly the demos' commonest (NOOP, 60%), so the
     # agreement alone says little: the two runs' advantages Q - mean_a Q must also agree
     # (about 0.98 here; an untrained network's correlate about -0.5 with either).
@@ -254,10 +260,12 @@ def test_cli_precision_flag_alias_header_and_resume_refusal(tmp_path):
     assert res.exit_code == 0, res.output
     assert "precision: bf16 (--precision bf16)" in res.output
     assert json.loads((out / "config.json").read_text())["config"]["precision"] == "bf16"
-    res = runner.invoke(main, ["train", "--no-verdict", "--resume", str(out), "--precision", "fp32"])
+    res = runner.invoke(main, ["train", "--no-verdict",
+                               "--resume", str(out), "--precision", "fp32"])
     assert res.exit_code == 1 and "Traceback" not in res.output
     assert "--precision fp32: this run trains in bf16" in res.output
-    res = runner.invoke(main, ["train", "--no-verdict", "--resume", str(out), "--precision", "bf16", "--quiet",
+    res = runner.invoke(main, ["train", "--no-verdict",
+                               "--resume", str(out), "--precision", "bf16", "--quiet",
                                "--steps", "15"])  # fmt: skip
     assert res.exit_code == 0, res.output
 

@@ -37,7 +37,8 @@ def test_a_folder_that_is_not_a_run_is_refused_and_left_alone(demos, tmp_path):
     (mine / "model.pt").write_bytes(b"my own model")
     (mine / "metrics.csv").write_text("phase\nmine\n")
     before = sha(mine)
-    r = CliRunner().invoke(main, ["train", "--no-verdict", "--demos", str(demos), "--out", str(mine),
+    r = CliRunner().invoke(main, ["train", "--no-verdict",
+                                  "--demos", str(demos), "--out", str(mine),
                                   "--steps", "1", "--pretrain-updates", "1", "--quiet"])
     lines = r.output.strip().splitlines()
     assert r.exit_code == 1 and len(lines) == 1 and "Traceback" not in r.output
@@ -56,7 +57,8 @@ def test_a_second_trainer_in_the_same_run_is_refused_while_the_first_lives(demos
     out = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
     first = subprocess.Popen(
-        [sys.executable, "-m", "cli", "train", "--no-verdict", "--demos", str(demos), "--out", str(out),
+        [sys.executable, "-m", "cli", "train", "--no-verdict",
+                                      "--demos", str(demos), "--out", str(out),
          "--pretrain-updates", "100000", "--steps", "0", "--quiet", "--threads", "1"],
         cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
@@ -66,7 +68,8 @@ def test_a_second_trainer_in_the_same_run_is_refused_while_the_first_lives(demos
             assert first.poll() is None and time.monotonic() < deadline
             time.sleep(0.1)
         for args in (["--resume", str(out)], ["--out", str(out)]):
-            r = CliRunner().invoke(main, ["train", "--no-verdict", "--demos", str(demos), *args, "--quiet"])
+            r = CliRunner().invoke(main, ["train", "--no-verdict",
+                                          "--demos", str(demos), *args, "--quiet"])
             assert r.exit_code == 1, r.output
             if args[0] == "--resume":
                 assert r.output.strip() == (f"Error: {out}: another process (pid {first.pid}) "

@@ -194,7 +194,8 @@ def test_invalid_demo_file_is_refused_before_anything_is_written(cartpole_demos,
     digest = hashlib.sha256(bad.read_bytes()).hexdigest()
     out = tmp_path / "run"
     result = CliRunner().invoke(
-        main, ["train", "--no-verdict", "--demos", str(bad), "--out", str(out), "--steps", "1", "--quiet"]
+        main, ["train", "--no-verdict",
+               "--demos", str(bad), "--out", str(out), "--steps", "1", "--quiet"]
     )
     assert result.exit_code == 1
     lines = result.output.strip().splitlines()
@@ -270,7 +271,8 @@ def test_evaluate_and_load_policy(cartpole_demos, tmp_path):
 def test_cli_train_resume_conflicts_and_eval(cartpole_demos, tmp_path):
     runner = CliRunner()
     out = tmp_path / "run"
-    args = ["train", "--no-verdict", "--demos", str(cartpole_demos), "--out", str(out), "--quiet", "--device",
+    args = ["train", "--no-verdict",
+            "--demos", str(cartpole_demos), "--out", str(out), "--quiet", "--device",
             "cpu", "--pretrain-updates", "5", "--steps", "20", "--mlp-hidden", "16"]  # fmt: skip
     res = runner.invoke(main, args)
     assert res.exit_code == 0, res.output
@@ -285,12 +287,14 @@ def test_cli_train_resume_conflicts_and_eval(cartpole_demos, tmp_path):
     assert res.exit_code == 1 and "--lr 0.5 differs" in res.output
     res = runner.invoke(main, ["train", "--no-verdict", "--resume", str(out), "--steps", "10"])
     assert res.exit_code == 1 and "--steps 10 is below the 20 steps" in res.output
-    res = runner.invoke(main, ["train", "--no-verdict", "--resume", str(out), "--steps", "30", "--quiet"])
+    res = runner.invoke(main, ["train", "--no-verdict",
+                               "--resume", str(out), "--steps", "30", "--quiet"])
     assert res.exit_code == 0 and "done: 35 updates, 30 steps" in res.output, res.output
     res = runner.invoke(main, ["train", "--preset", "her", "--out", str(tmp_path / "x")])
     assert res.exit_code == 1 and "preset her needs demos" in res.output
     res = runner.invoke(
-        main, ["train", "--no-verdict", "--demos", str(tmp_path / "nope.h5"), "--out", str(tmp_path / "y")]
+        main, ["train", "--no-verdict",
+               "--demos", str(tmp_path / "nope.h5"), "--out", str(tmp_path / "y")]
     )
     assert res.exit_code == 1 and "nope.h5" in res.output and "Traceback" not in res.output
     assert not (tmp_path / "y").exists()
@@ -339,7 +343,8 @@ def test_ctrl_c_in_the_cli_writes_checkpoint_and_exits_130(cartpole_demos, tmp_p
 
     repo = Path(__file__).resolve().parents[1]
     out = tmp_path / "run"
-    cmd = [sys.executable, str(repo / "cli.py"), "train", "--no-verdict", "--demos", str(cartpole_demos),
+    cmd = [sys.executable, str(repo / "cli.py"), "train", "--no-verdict",
+                                                 "--demos", str(cartpole_demos),
            "--out", str(out), "--quiet", "--device", "cpu", "--pretrain-updates", "100000",
            "--steps", "0", "--log-every", "20", "--mlp-hidden", "16"]  # fmt: skip
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
