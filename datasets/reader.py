@@ -409,6 +409,12 @@ class DemoFile:
         """The HDF5 group of the i-th episode (position in `episodes`), for lazy reads."""
         return self.h5[self.episodes[i].name]
 
+    def load_bytes(self, i: int, rgb: bool = False) -> int:
+        """Bytes that `load(i, rgb)` takes, from the datasets' shapes (nothing is read)."""
+        g = self.group(i)
+        names = [*STEP_FIELDS, "observations", *(["rgb"] if rgb else [])]
+        return sum(int(g[n].size) * g[n].dtype.itemsize for n in names if n in g)
+
     def load(self, i: int, rgb: bool = False) -> Episode:
         """Read the i-th episode (position in `episodes`) fully into memory; from version 3
         each dataset read must match its digest, and in version 4 its index row must agree

@@ -125,6 +125,7 @@ def check_replay_memory(cfg: Config, frame_bytes: int, demo_rows: int) -> None:
 
 def load_demos(path: str | os.PathLike) -> tuple[EnvSettings, list[Any]]:
     """The recorded settings and every episode of a demo file."""
+    from datasets.preflight import memory_problem
     from datasets.reader import DemoFile
     from datasets.validate import validate
 
@@ -139,6 +140,10 @@ def load_demos(path: str | os.PathLike) -> tuple[EnvSettings, list[Any]]:
     with DemoFile(path) as f:
         if len(f) == 0:
             raise ValueError(f"{path}: holds no episodes")
+        need = sum(f.load_bytes(i) for i in range(len(f)))  # the whole file, before any of it
+        problem = memory_problem(need, f"loading its {len(f)} episodes")
+        if problem is not None:
+            raise ValueError(f"{path}: {problem}")
         return f.settings, [f.load(i) for i in range(len(f))]
 
 

@@ -587,6 +587,27 @@ class TestResources:
             tracemalloc.stop()
         assert peak < 100_000  # refused before the episode's 0.57 MB were taken
 
+    def test_training_says_what_the_whole_file_needs_before_loading_any_episode(
+        self, honest: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    ) -> None:
+        from datasets.reader import DemoFile
+
+        with DemoFile(honest) as demos:
+            one = demos.load_bytes(0)
+            total = sum(demos.load_bytes(i) for i in range(len(demos)))
+            held = sum(a.nbytes for a in vars(demos.load(0)).values() if isinstance(a, np.ndarray))
+            assert held <= one <= held + 8 * 40  # what it reads: the episode and its extra labels
+        # memory for each episode alone, not for all of them: refused before the first load
+        monkeypatch.setattr("datasets.preflight.available_bytes", lambda: total - 1)
+        loads: list[int] = []
+        monkeypatch.setattr(DemoFile, "load", lambda self, i, rgb=False: loads.append(i))
+        before = hashes(honest)
+        code, out, err = cli("train", "--demos", str(honest), "--out", str(tmp_path / "run"),
+                             "--quiet", "--no-verdict")  # fmt: skip
+        one_error(code, out, err, r"loading its \d+ episodes needs [\d.]+ [kM]B of memory, and "
+                  r"[\d.]+ [kM]B is available")  # fmt: skip
+        assert loads == [] and hashes(honest) == before and not (tmp_path / "run").exists()
+
     def test_available_memory_counts_an_address_space_limit(self) -> None:
         code = (
             "import resource; resource.setrlimit(resource.RLIMIT_AS, (2**31, 2**31)); "
