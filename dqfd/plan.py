@@ -6,7 +6,8 @@ The rule (every figure it uses is written into the plan, so it can be checked af
    like any other) are timed after `WARMUP` untimed ones: seconds per update. The network then
    plays `CALIBRATION_STEPS` greedy steps in an environment of its own (the run's environment
    and random streams are untouched): seconds per acted step, which also prices evaluation
-   games, each taken as long as the demonstrator's mean episode (capped as evaluation caps it).
+   games, each taken as long as the demonstrator's mean episode (capped as evaluation caps it)
+   or, when pre-training ends, as the network's last evaluation games if they were longer.
 2. **Pre-train until the agreement stops improving.** `HOLDOUT` of the demo steps (blocks of
    100, `dqfd/holdout.py`) are kept out of the buffer. Every `check_every` updates the greedy
    action on them is compared with the demonstrator's. Pre-training ends at the first check at
@@ -15,8 +16,9 @@ The rule (every figure it uses is written into the plan, so it can be checked af
    u - u_best >= max(PATIENCE, u_best). It ends at the cap in any case: the updates that
    `PRETRAIN_SHARE` of the budget buys at the calibrated speed (at most the paper's 750,000).
 3. **Interact for the rest.** When pre-training ends, the interaction steps are what is left
-   of the budget (less the run's time so far, the evaluations still due and `RESERVE_S`)
-   at the calibrated cost of a step (one update and one acted step).
+   of the budget (less the run's time so far, from the start of `train` on, the evaluations
+   still due and `RESERVE_S`) at the calibrated cost of a step (one update and one acted
+   step).
 
 Each decision is written to config.json ("plan") when it is taken and saved in every
 checkpoint; a resume continues the plan it reads and never remakes a decision already taken,
@@ -28,8 +30,6 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
-
-import numpy as np
 
 from dqfd.config import Config
 
@@ -201,7 +201,3 @@ class Clock:
     def used(self) -> float:
         return self.used_before + self.now() - self.t0
 
-
-def mean_length(episodes: list[Any], cap: int) -> int:
-    """The demonstrator's mean episode length, at most `cap` steps."""
-    return int(min(cap, float(np.mean([ep.length for ep in episodes]))))

@@ -61,7 +61,6 @@ from dqfd.plan import (
     check_interval,
     fmt_hours,
     long_run_line,
-    mean_length,
 )
 from dqfd.precision import resolve_precision
 from dqfd.runlog import ProgressDisplay, RunDir
@@ -346,6 +345,11 @@ class Trainer:
             plan.agreement.append([u, agreement(self.agent, *self.holdout)])
         if not plan.should_stop(u):
             return
+        last = self.last_eval
+        played = [int(r["length"]) for r in self.run.read_evals()
+                  if last is not None and int(r["position"]) == last]  # fmt: skip
+        if played:  # the network's own games, where longer than the demonstrator's
+            plan.eval_game_steps = max(plan.eval_game_steps, int(np.mean(played)))
         plan.decide(self.cfg, u, self.clock.used())
         self.reschedule(pretrain_updates=u, steps=int(plan.steps or 0))
         self.progress.print(f"plan: {plan.why}")
@@ -691,6 +695,7 @@ def _train(
     hours: float | None = None,
     verdict: bool = False,
 ) -> TrainResult:
+    started = Clock.now()  # a plan's budget counts from here
     if cfg.needs_demos and demos is None:  # before the run directory is made
         raise ValueError(f"preset {preset} needs demos: give --demos FILE")
     if hours is not None and not (hours > 0 and math.isfinite(hours)):
@@ -717,6 +722,7 @@ def _train(
     if cfg.pretrain_updates > 0 and not episodes:
         raise ValueError("pre-training needs demos: give --demos or --pretrain-updates 0")
     scores = [float(ep.score) for ep in episodes]
+    lengths = [ep.length for ep in episodes]
     holdout = None
     if hours is not None:  # the plan's held-out states; the schedule until it is calibrated
         pieces, pairs, actions = split_demos(episodes, HOLDOUT, seed=cfg.seed)
@@ -741,7 +747,7 @@ def _train(
 
         def prepare() -> None:  # under the run's Ctrl-C handling; a stop waits for its end
             if hours is not None:
-                start_plan(trainer, hours, episodes, verdict)
+                start_plan(trainer, hours, lengths, verdict, Clock.now() - started)
             elif cfg.total_updates * SLOWEST_UPDATE_S > LONG_RUN_S:
                 warn_long_run(trainer)
 
@@ -782,10 +788,13 @@ def measure_speeds(trainer: Trainer) -> tuple[float, float, float]:
     return update_s, step_s, check_s
 
 
-def start_plan(trainer: Trainer, hours: float, episodes: list[Any], verdict: bool) -> None:
-    """Calibrate, make the --hours plan, say it and write it to config.json."""
+def start_plan(
+    trainer: Trainer, hours: float, lengths: list[int], verdict: bool, used_s: float
+) -> None:
+    """Calibrate, make the --hours plan (the demonstrator's episode `lengths` price the
+    evaluation games; `used_s` were spent before it), say it and write it to config.json."""
     cfg = trainer.cfg
-    trainer.clock = Clock()
+    trainer.clock = Clock(used_s)
     plan = Plan(budget_s=hours * 3600.0, holdout_states=len(trainer.holdout[1]),
                 final_eval=bool(cfg.eval_every or verdict))  # fmt: skip
     trainer.plan = plan
@@ -793,9 +802,10 @@ def start_plan(trainer: Trainer, hours: float, episodes: list[Any], verdict: boo
     update_s, step_s, check_s = measure_speeds(trainer)
     st = trainer.settings
     limit = cfg.eval_max_steps or st.max_episode_frames // max(st.frame_skip, 1)
-    plan.calibrate(update_s, step_s, check_s, mean_length(episodes, limit))
+    game_steps = int(min(limit, np.mean(lengths)))
+    plan.calibrate(update_s, step_s, check_s, game_steps)
     plan.check_every = check_interval(plan.cap)
-    plan.calibrate(update_s, step_s, check_s, mean_length(episodes, limit))
+    plan.calibrate(update_s, step_s, check_s, game_steps)
     trainer.reschedule(pretrain_updates=plan.cap, steps=plan.initial_steps(trainer.cfg))
     trainer.progress.print(plan.describe())
     trainer.write_meta()
