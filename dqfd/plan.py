@@ -15,10 +15,12 @@ The rule (every figure it uses is written into the plan, so it can be checked af
    `MIN_GAIN`) is as old as it was when it was reached, and at least `PATIENCE` updates old:
    u - u_best >= max(PATIENCE, u_best). It ends at the cap in any case: the updates that
    `PRETRAIN_SHARE` of the budget buys at the calibrated speed (at most the paper's 750,000).
-3. **Interact for the rest.** When pre-training ends, the interaction steps are what is left
-   of the budget (less the run's time so far, from the start of `train` on, the evaluations
-   still due and `RESERVE_S`) at the calibrated cost of a step (one update and one acted
-   step).
+3. **Interact for the rest.** When pre-training ends, the network is evaluated (when the run
+   evaluates at all), which prices the games still due, and the interaction steps are what is
+   left of the budget (less the run's time so far, from the start of `train` on, the
+   evaluations still due and `RESERVE_S`) at the calibrated cost of a step (one update and
+   one acted step). After a fifth of them (at most `REFIT_MAX`), they are fitted again at the
+   speed measured since.
 
 Each decision is written to config.json ("plan") when it is taken and saved in every
 checkpoint; a resume continues the plan it reads and never remakes a decision already taken,
@@ -43,6 +45,7 @@ MIN_GAIN = 0.005  # a new best agreement must beat the old by this much
 PRETRAIN_SHARE = 0.3  # the cap: this share of the budget at most goes to pre-training
 PAPER_PRETRAIN = 750_000  # the paper's pre-training length, the cap's cap
 RESERVE_S = 5.0  # seconds kept for the last checkpoint, model and curve
+REFIT_SHARE, REFIT_MAX = 5, 20_000  # the steps are fitted again after a fifth of them (at most)
 LONG_RUN_S = 12 * 3600.0  # a run planned longer than this says so before it starts
 
 
@@ -62,6 +65,12 @@ class Plan:
     agreement: list[list[float]] = field(default_factory=list)  # [update, agreement] checks
     pretrain_end: int | None = None  # decided: the update pre-training ended at
     steps: int | None = None  # decided: interaction steps
+    decided_s: float = 0.0  # the run's time when pre-training ended
+    eval_game_s: float = 0.0  # seconds per evaluation game, measured when pre-training ended
+    eval_s: float = 0.0  # seconds spent on evaluations so far
+    eval_s_decided: float = 0.0  # ... when pre-training ended
+    refit_at: int | None = None  # the interaction step at which the steps are fitted again
+    measured_step_s: float = 0.0  # seconds per interaction step, measured then
     used_s: float = 0.0  # the run's time so far, every sitting (as of the last save)
     why: str = ""  # the decision in words
 
@@ -100,17 +109,18 @@ class Plan:
         return update - u_best >= max(PATIENCE, u_best)
 
     def step_cost(self) -> float:
-        return self.update_s + self.step_s
+        """Seconds per interaction step: measured once fitted again, else calibrated."""
+        return self.measured_step_s or self.update_s + self.step_s
 
     def eval_cost(self, games: int) -> float:
-        return games * self.eval_game_steps * self.step_s
+        return games * max(self.eval_game_s, self.eval_game_steps * self.step_s)
 
     def evaluations(self, cfg: Config, update: int, steps: int) -> int:
-        """Evaluations still due when pre-training ends at `update` and `steps` follow: the
-        end of pre-training's and the schedule's (with `eval_every`), and the last one."""
+        """Evaluations still due from `update` on when `steps` follow: the schedule's (with
+        `eval_every`) and the last one."""
         n = int(self.final_eval)
         if cfg.eval_every:
-            n += 1 + (update + steps) // cfg.eval_every - update // cfg.eval_every
+            n += (update + steps) // cfg.eval_every - update // cfg.eval_every
         return n
 
     def cost(self, cfg: Config, update: int, steps: int) -> float:
@@ -131,8 +141,10 @@ class Plan:
 
     def decide(self, cfg: Config, update: int, used_s: float) -> None:
         """Record the end of pre-training at `update` and the steps that follow."""
-        self.pretrain_end, self.used_s = update, used_s
+        self.pretrain_end, self.used_s, self.decided_s = update, used_s, used_s
+        self.eval_s_decided = self.eval_s
         self.steps = self.decide_steps(cfg, update, used_s)
+        self.refit_at = min(self.steps // REFIT_SHARE, REFIT_MAX) if self.steps >= 500 else None
         if update >= self.cap:
             reason = f"the cap ({PRETRAIN_SHARE:.0%} of the budget)"
         else:
@@ -144,6 +156,19 @@ class Plan:
         self.why = (
             f"pre-training ended at update {update}: {reason}; {self.steps} interaction steps "
             f"at {1 / self.step_cost():.1f}/s fill the {fmt_hours(self.budget_s - used_s)} left"
+        )
+
+    def refit(self, cfg: Config, update: int, steps_done: int, used_s: float) -> None:
+        """Fit the steps again at interaction step `steps_done`, from the speed measured
+        since pre-training ended (evaluations left out)."""
+        spent = used_s - self.decided_s - (self.eval_s - self.eval_s_decided)
+        calibrated = self.update_s + self.step_s  # a measurement far off it is not believed
+        self.measured_step_s = min(max(spent / steps_done, calibrated / 5), calibrated * 5)
+        before = self.steps
+        self.steps = steps_done + self.decide_steps(cfg, update, used_s)
+        self.why += (
+            f"; at step {steps_done} the measured {1 / self.measured_step_s:.1f} steps/s "
+            f"made it {self.steps} steps (from {before})"
         )
 
     def initial_steps(self, cfg: Config) -> int:

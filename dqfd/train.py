@@ -345,14 +345,25 @@ class Trainer:
             plan.agreement.append([u, agreement(self.agent, *self.holdout)])
         if not plan.should_stop(u):
             return
-        last = self.last_eval
-        played = [int(r["length"]) for r in self.run.read_evals()
-                  if last is not None and int(r["position"]) == last]  # fmt: skip
-        if played:  # the network's own games, where longer than the demonstrator's
-            plan.eval_game_steps = max(plan.eval_game_steps, int(np.mean(played)))
+        if plan.final_eval:  # the network's own games price the evaluations still due
+            t0 = self.clock.used()
+            res = self.evaluate_now()
+            plan.eval_game_s = (self.clock.used() - t0) / len(res.scores)
+            plan.eval_game_steps = max(plan.eval_game_steps, int(np.mean(res.lengths)))
         plan.decide(self.cfg, u, self.clock.used())
         self.reschedule(pretrain_updates=u, steps=int(plan.steps or 0))
         self.progress.print(f"plan: {plan.why}")
+        self.write_meta()
+        self.save_checkpoint()
+
+    def plan_refit(self) -> None:
+        """At the plan's refit step: the steps fitted again from the measured speed (written
+        to config.json and a checkpoint at once)."""
+        plan = self.plan
+        assert plan is not None
+        plan.refit(self.cfg, self.updates, self.steps, self.clock.used())
+        self.reschedule(steps=int(plan.steps or 0))
+        self.progress.print(f"plan: {plan.why.rsplit('; ', 1)[-1]}")
         self.write_meta()
         self.save_checkpoint()
 
@@ -372,11 +383,12 @@ class Trainer:
         end_of_pretrain = self.steps == 0 and self.updates == self.cfg.pretrain_updates
         return p % every == 0 or end_of_pretrain
 
-    def evaluate_now(self) -> None:
-        """Play `eval_games` greedy games of the current network and log them."""
+    def evaluate_now(self) -> Any:
+        """Play `eval_games` greedy games of the current network, log them; the EvalResult."""
         from dqfd.evaluate import play
 
         cfg = self.cfg
+        t0 = self.clock.used()
         res = play(self.agent.work, cfg.frame_stack, self.settings, cfg.eval_games, cfg.eval_eps,
                    cfg.seed, cfg.eval_max_steps or None, self.agent.device)  # fmt: skip
         p = self.position
@@ -399,6 +411,9 @@ class Trainer:
                               "mean": res.mean, "of": n}  # fmt: skip
             self.save_model(self.run.model_best_path)
         self.best_eval["of"] = n
+        if self.plan is not None:
+            self.plan.eval_s += self.clock.used() - t0
+        return res
 
     # --- interaction -----------------------------------------------------------------------
     def start_episode(self) -> None:
@@ -457,6 +472,8 @@ class Trainer:
             if self.stop_requested:
                 return True
             self.env_step()
+            if self.plan is not None and self.plan.refit_at == self.steps:
+                self.plan_refit()  # may change self.cfg.steps
             self.after_iteration()
         return self.stop_requested
 

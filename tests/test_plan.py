@@ -92,12 +92,27 @@ def test_the_steps_are_the_most_that_fit_what_is_left(eval_every, final_eval):
     steps = plan.decide_steps(cfg, update=500, used_s=40.0)
 
     def cost(s: int) -> float:  # by hand: 0.02 s a step, 1 s an evaluation (2 games x 0.5 s)
-        n = int(final_eval) + (1 + (500 + s) // eval_every - 500 // eval_every if eval_every else 0)
+        n = int(final_eval) + ((500 + s) // eval_every - 500 // eval_every if eval_every else 0)
         return 0.02 * s + 1.0 * n
 
     best = max(s for s in range(0, 3000) if cost(s) <= left)
     assert steps == best
     assert plan.decide_steps(cfg, update=500, used_s=200.0) == 0  # over budget already
+
+
+def test_refitting_uses_the_speed_measured_since_pretraining_ended():
+    plan = Plan(budget_s=100.0, update_s=0.01, step_s=0.01)
+    cfg = Config()
+    plan.decide(cfg, update=1000, used_s=20.0)  # 75 s left at 0.02 s a step
+    assert plan.steps == 3750 and plan.refit_at == 750
+    plan.eval_s += 2.0  # an evaluation of 2 s since, not counted as stepping
+    plan.refit(cfg, update=1750, steps_done=750, used_s=20.0 + 2.0 + 750 * 0.03)
+    assert plan.measured_step_s == pytest.approx(0.03)
+    left = 100.0 - (20.0 + 2.0 + 22.5) - RESERVE_S
+    assert plan.steps == 750 + int(left / 0.03 + 1e-9)
+    assert "made it" in plan.why
+    plan.refit(cfg, update=1750, steps_done=750, used_s=20.0 + 2.0)  # 0 s: not believed
+    assert plan.measured_step_s == pytest.approx(0.02 / 5)
 
 
 def test_the_plan_round_trips_and_a_run_over_12_hours_says_so():
