@@ -124,16 +124,31 @@ def pretrain_curve(
         return curve
 
 
+def rule_stop(c: Curve) -> tuple[int, float] | None:
+    """Where the `--hours` plan's rule (`dqfd/plan.py`, no cap) would end pre-training on
+    this curve, and the agreement there; None if not within it."""
+    from dqfd.plan import Plan
+
+    plan = Plan(budget_s=1.0, cap=10**9)
+    for u, a in zip(c.updates, c.agreement, strict=True):
+        plan.agreement.append([u, a])
+        if plan.should_stop(u):
+            return u, a
+    return None
+
+
 def table(curves: list[Curve], majority: float, updates: int) -> str:
     """The updates-to-agreement table in markdown."""
     head = "| variant | " + " | ".join(f"updates to {int(lv * 100)}%" for lv in LEVELS)
-    lines = [head + " | final agreement | s per 100 updates |",
-             "|---|" + "---:|" * (len(LEVELS) + 2)]  # fmt: skip
+    lines = [head + " | final agreement | --hours rule stops at (agreement) | s per 100 updates |",
+             "|---|" + "---:|" * (len(LEVELS) + 3)]  # fmt: skip
     for c in curves:
         cells = [str(c.first(lv)) if c.first(lv) is not None else f"> {updates}" for lv in LEVELS]
         per100 = 100 * c.seconds / max(1, c.updates[-1])
+        stop = rule_stop(c)
+        at = "not within the curve" if stop is None else f"{stop[0]} ({stop[1]:.3f})"
         lines.append(f"| {c.variant} | " + " | ".join(cells)
-                     + f" | {c.agreement[-1]:.3f} | {per100:.1f} |")  # fmt: skip
+                     + f" | {c.agreement[-1]:.3f} | {at} | {per100:.1f} |")  # fmt: skip
     lines.append(f"\nCommonest held-out action: {majority:.3f} of the held-out states.")
     return "\n".join(lines)
 
