@@ -23,7 +23,8 @@ from datasets.writer import DemoWriter
 from recorder.human import GAMES as HUMAN_GAMES
 from recorder.human import SKILLS as HUMAN_SKILLS
 from recorder.human import make_human
-from recorder.scripted import SCRIPTED, make_scripted
+from recorder.scripted import GAMES as SCRIPTED
+from recorder.scripted import make_scripted
 
 CheckpointLoader = Callable[[str, EnvSettings], Policy]
 # Makes the policy for the environment it will play (scripted demonstrators read its RAM).
@@ -58,11 +59,11 @@ def resolve_policy(
             raise ValueError(
                 f"unknown scripted policy {name!r}; known: {', '.join(sorted(SCRIPTED))}"
             )
-        game = resolve_game(SCRIPTED[name][0])[1]
+        game = resolve_game(SCRIPTED[name].game)[1]
         if game != settings.game:
             raise ValueError(
-                f"scripted:{name} plays {SCRIPTED[name][0]}, not {settings.display_name} "
-                f"(use --game {SCRIPTED[name][0]})"
+                f"scripted:{name} plays {SCRIPTED[name].game}, not {settings.display_name} "
+                f"(use --game {SCRIPTED[name].game})"
             )
         return (lambda env: make_scripted(name, env)), f"policy:scripted:{name}"
     if spec.startswith("human:"):
@@ -74,7 +75,7 @@ def resolve_policy(
             )
         if skill not in HUMAN_SKILLS:
             raise ValueError(f"unknown skill {skill!r}; known: {', '.join(HUMAN_SKILLS)}")
-        ale_game = HUMAN_GAMES[game_name].ale_game
+        ale_game = HUMAN_GAMES[game_name].game
         if resolve_game(ale_game)[1] != settings.game:
             raise ValueError(
                 f"human:{game_name} plays {ale_game}, not {settings.display_name} "

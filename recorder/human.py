@@ -1,9 +1,11 @@
 """Simulated human players: a scripted demonstrator seen and played through a model of a person.
 
 `make_human(game, skill, env, seed)` returns a policy `(obs, info) -> action` for Pong,
-Freeway, Breakout or Boxing. Every step the scripted demonstrator (recorder/scripted.py) decides
-what the perfect player would press on the screen as the person perceives it (late and
-misjudged); the person presses it, holds keys for at least a tap, and looks away at times:
+Freeway, Breakout or Boxing: the games of recorder/scripted.py's registry with a `Human`
+(recorder/games.py: what is perceived, the noise scale, the reference score). Every step the
+scripted demonstrator decides what the perfect player would press on the screen as the person
+perceives it (late and misjudged); the person presses it, holds keys for at least a tap, and
+looks away at times:
 
 - **Reaction time.** The person sees the ball as it was d steps ago, carried forward along
   the motion it had then (off the walls): predictable motion is anticipated, as people do,
@@ -28,7 +30,7 @@ misjudged); the person presses it, holds keys for at least a tap, and looks away
   Killourhy & Maxion 2009); only the episode's last run can be shorter (cut by its end).
 - **Misjudgement that grows with the horizon.** Positions the demonstrator reads are seen
   with noise, so what it extrapolates from them is off by more the further ahead it looks:
-  Breakout's ball x and y get Gaussian noise every step (sd = the game's `Game.noise` x the
+  Breakout's ball x and y get Gaussian noise every step (sd = the game's `Human.noise` x the
   skill's `noise`, in RAM units: 0.3 at average), and its landing point comes from one
   step's motion, so its error is about sd x sqrt(2) x (steps until the ball lands) (+ sd);
   Pong's ball gets the same (sd 0.25), and the
@@ -75,8 +77,9 @@ Measured (`python -m benchmarks.human_scores`, 12 games, seeds 0-11, recorder se
 
 Pong: the scripted demonstrator's exact plans rely on one-step moves (a two-step tap moves
 the paddle's controller 46 units, the paddle's reach is 19), and with taps of 2+ steps it
-loses every point; so Pong has its own planner here (`_pong_for_people`), which plans as
-the scripted one does but only among the moves a person holding keys can make. Its noise
+loses every point; so Pong has its own planner (`_pong_for_people` in recorder/scripted.py,
+the `play` of Pong's entry), which plans as the scripted one does but only among the moves a
+person holding keys can make. Its noise
 scale (sd 0.25 RAM units; positions are whole units, so below about 0.2 it rounds away)
 is what sets the score: sd 1 gives about -1, sd 0.5 about 0 to 3, sd 0.25 7.5. Expert is
 only a little better than average at this scale (its noise rounds away; its quicker
@@ -85,8 +88,9 @@ reactions and fewer lapses are what remain).
 Boxing: the scripted demonstrator (stand 16 beside and 10 above the opponent, punch within
 6 units of there) wins by knockout; through the model it lost (about -11 over 4 games at
 sd 0: seen late, an opponent that moves in bursts is out of place, and the computer
-counter-punches). The simulated person punches on a looser cue, within `_BX_HUMAN_REACH` =
-10 units of the spot (calibrated), which brings average to 2-6 for noise sd 0-2. The noise
+counter-punches). The simulated person punches on a looser cue, within `_BX_HUMAN_REACH`
+(recorder/scripted.py) = 10 units of the spot (calibrated), which brings average to 2-6 for
+noise sd 0-2. The noise
 scale (sd 2) matters less than elsewhere (sd 0: 5.8, 2: 5.0, 4: 0.7 over 12 games), games
 vary by about 6 points, and expert does not beat average over 12 games (1.8 vs 5.0).
 """
@@ -100,38 +104,16 @@ from typing import Any
 import numpy as np
 
 from datasets.episode import Policy
-from recorder import scripted as _scripted
-from recorder.scripted import (
-    _BK_LEFT_WALL,
-    _BK_RIGHT_WALL,
-    _BX_X,
-    _BX_Y,
-    _FW_DIRECTION,
-    _FW_HIT_X,
-    _PG_EDGES,
-    _PG_FOLLOW,
-    _PG_HIT_X,
-    _PG_IDLE_Y,
-    _PG_MID_Y,
-    _PG_POT,
-    _PG_WALLS,
-    BOXING_ENEMY_X,
-    BOXING_ENEMY_Y,
-    BREAKOUT_BALL_X,
-    BREAKOUT_BALL_Y,
-    FREEWAY_CARS,
-    PONG_BALL_X,
-    PONG_BALL_Y,
-    _pong_paddle,
-    _reflect,
-    make_scripted,
-)
+from recorder.games import Ball, Cars, GameEntry, Opponent, reflect
+from recorder.scripted import GAMES as SCRIPTED_GAMES
 
 STEP_S = 4 / 60  # one agent step: frame skip 4 at 60 emulator frames/s (66.7 ms)
 MIN_HOLD_STEPS = 2  # 133 ms: a deliberate key tap lasts ~100 ms or more
 MAX_DELAY_STEPS = 19  # decisions kept for the reaction delay (1.27 s)
+# The games the simulated people play: those of recorder/scripted.py's registry with a `Human`
+GAMES: dict[str, GameEntry] = {n: e for n, e in SCRIPTED_GAMES.items() if e.human is not None}
 # Reference human scores: Mnih et al. 2015, Extended Data Table 2 ("human tester")
-HUMAN_REFERENCE = {"pong": 9.3, "breakout": 31.8, "freeway": 29.6, "boxing": 4.3}
+HUMAN_REFERENCE: dict[str, float] = {n: e.human.reference for n, e in GAMES.items()}  # type: ignore
 
 
 @dataclass(frozen=True)
@@ -164,23 +146,6 @@ SKILLS: dict[str, Skill] = {
         lapses_per_min=0.5, lapse_median_s=0.4, lapse_sigma=0.5, lapse_keep=0.5,
     ),
 }  # fmt: skip
-
-
-@dataclass(frozen=True)
-class Game:
-    """How a game is perceived: the scripted demonstrator, the RAM it reads, the noise scale."""
-
-    scripted: str
-    ale_game: str
-    noise: float  # sd of position noise (RAM units; Freeway: sd of the time-to-contact fraction)
-
-
-GAMES: dict[str, Game] = {
-    "pong": Game("pong", "Pong", noise=0.25),
-    "breakout": Game("breakout", "Breakout", noise=0.3),
-    "freeway": Game("freeway", "Freeway", noise=0.01),
-    "boxing": Game("boxing", "Boxing", noise=2.0),
-}
 
 
 def skill_params(skill: str) -> Skill:
@@ -230,37 +195,33 @@ class _SeenEnv:
         return getattr(self._env, name)
 
 
-# RAM bytes of the ball (x, y): seen late and extrapolated across the delay
-_BALL = {"pong": (PONG_BALL_X, PONG_BALL_Y), "breakout": (BREAKOUT_BALL_X, BREAKOUT_BALL_Y)}
-# walls the ball bounces off, the axis they bound (0 = x, 1 = y) and where
-_WALLS = {"pong": (1, _PG_WALLS), "breakout": (0, (_BK_LEFT_WALL, _BK_RIGHT_WALL))}
-# Boxing: the opponent (x, y), seen late and carried forward, within the ring; a person
-# punches on a looser cue than the scripted demonstrator (within 10 units of the spot, not 6)
-_BX_HUMAN_REACH = 10
-_OPPONENT = {"boxing": ((BOXING_ENEMY_X, BOXING_ENEMY_Y), (_BX_X, _BX_Y))}
-
-
 class _Perception:
     """What the person sees of `ram` now, from the RAM of the last steps (`history`, newest last).
 
-    The ball is where it was `delay` steps ago, carried forward along its motion then (off
-    the walls), plus Gaussian noise of sd `sd` on each coordinate. Freeway's cars, which
+    `sight` is the game's perception model (recorder/games.py). A `Ball` is where it was
+    `delay` steps ago, carried forward along its motion then (off the walls), plus Gaussian
+    noise of sd `sd` on each coordinate; an `Opponent` likewise, within the ring. `Cars`, which
     move at fixed speeds, are carried forward exactly and seen with a time-to-contact error.
-    The player's own paddle or chicken is seen as it is now.
+    The player's own paddle, chicken or boxer is seen as it is now.
     """
 
-    def __init__(self, game: str, sd: float):
-        self.game, self.sd = game, sd
+    def __init__(self, sight: Ball | Opponent | Cars, sd: float):
+        self.sight, self.sd = sight, sd
+        if isinstance(sight, Cars):
+            self.direction = np.array(sight.direction)
         self.reset()
 
     def reset(self) -> None:
-        self.fw_error = np.zeros(10)  # Freeway: time-to-contact fraction per lane
-        self.fw_distance = np.full(10, 1 << 20)
+        if isinstance(self.sight, Cars):
+            lanes = len(self.sight.direction)
+            self.car_error = np.zeros(lanes)  # time-to-contact fraction per lane
+            self.car_distance = np.full(lanes, 1 << 20)
 
     def __call__(self, history: deque, delay: int, rng: np.random.Generator) -> np.ndarray:
         ram = history[-1].copy()
-        if self.game in _BALL:
-            bx, by = _BALL[self.game]
+        sight = self.sight
+        if isinstance(sight, Ball):
+            bx, by = sight.x, sight.y
             k = len(history) - 1 - min(delay, len(history) - 1)  # the step it was seen
             old = history[k]
             if not old[by]:
@@ -270,123 +231,30 @@ class _Perception:
                 if k > 0 and history[k - 1][by]:  # carry it forward along its motion then
                     before = history[k - 1]
                     pos += (len(history) - 1 - k) * (pos - [before[bx], before[by]])
-                    axis, (lo, hi) = _WALLS[self.game]
-                    pos[axis] = _reflect(pos[axis], lo, hi)
+                    lo, hi = sight.walls
+                    pos[sight.axis] = reflect(pos[sight.axis], lo, hi)
                 pos += self.sd * rng.standard_normal(2)
                 ram[bx] = np.clip(np.rint(pos[0]), 0, 255)
                 ram[by] = np.clip(np.rint(pos[1]), 1, 255)
-        elif self.game in _OPPONENT:
-            (ox, oy), bounds = _OPPONENT[self.game]
+        elif isinstance(sight, Opponent):
+            ox, oy = sight.x, sight.y
             k = len(history) - 1 - min(delay, len(history) - 1)  # the step it was seen
             pos = history[k][[ox, oy]].astype(np.float64)
             if k > 0:  # carried forward along its motion then, no further than the ropes
                 pos += (len(history) - 1 - k) * (pos - history[k - 1][[ox, oy]])
             pos += self.sd * rng.standard_normal(2)
-            ram[[ox, oy]] = np.rint(np.clip(pos, *np.array(bounds).T))
-        elif self.game == "freeway":
-            x = ram[FREEWAY_CARS].astype(np.int64)
-            centre = (_FW_HIT_X[0] + _FW_HIT_X[1]) // 2
-            # how far each car must still drive to the chicken's column (lanes wrap at 160)
-            distance = (_FW_DIRECTION * (centre - x)) % 160
-            new_car = distance > self.fw_distance + 40  # it passed: judge the next one afresh
-            self.fw_error[new_car] = self.sd * rng.standard_normal(int(new_car.sum()))
-            self.fw_distance = distance
-            seen = distance * (1 + self.fw_error)
-            ram[FREEWAY_CARS] = np.rint(centre - _FW_DIRECTION * seen).astype(np.int64) % 160
+            ram[[ox, oy]] = np.rint(np.clip(pos, *np.array(sight.bounds).T))
+        else:
+            x = ram[sight.x].astype(np.int64)
+            centre = sight.column
+            # how far each car must still drive to the player's column (lanes wrap at 160)
+            distance = (self.direction * (centre - x)) % 160
+            new_car = distance > self.car_distance + 40  # it passed: judge the next one afresh
+            self.car_error[new_car] = self.sd * rng.standard_normal(int(new_car.sum()))
+            self.car_distance = distance
+            seen = distance * (1 + self.car_error)
+            ram[sight.x] = np.rint(centre - self.direction * seen).astype(np.int64) % 160
         return ram
-
-
-def _hold_plans(steps: int, key: int, forced: int, hold: int) -> np.ndarray:
-    """The move sequences over `steps` steps that a player holding keys can make.
-
-    Moves are -1 (up), 0 (no key), +1 (down). The player keeps `key` for `forced` steps
-    (a hold under way), then for c >= 0 more, then changes to another move for at least
-    `hold` steps, then may change once more (to the end). Rows with fewer moves come first.
-    """
-    forced = min(forced, steps)
-    head = (key,) * forced
-    plans = {(key,) * steps}
-    for c in range(steps - forced + 1):
-        for a in {-1, 0, 1} - {key}:
-            for run in range(hold, steps - forced - c + hold + 1):
-                seq = head + (key,) * c + (a,) * run
-                plans.add((seq + (a,) * steps)[:steps])
-                if len(seq) < steps:
-                    plans.update((seq + (b,) * steps)[:steps] for b in {-1, 0, 1} - {a})
-    return np.array(sorted(plans, key=lambda p: (sum(map(abs, p)), p)), np.float64)
-
-
-_HOLD_PLANS: dict[tuple[int, int, int, int], np.ndarray] = {}
-_PG_HUMAN_PLAN_STEPS = 12  # within this many steps of the hit, plan the moves exactly
-
-
-def _pong_for_people(env: Any, player: HumanPlayer) -> Policy:
-    """Pong as a person plays it: the scripted demonstrator's plan, made of held keys.
-
-    The scripted demonstrator's exact plans rely on one-step moves (a two-step tap moves the
-    paddle's controller 46 units, the paddle's reach is 19), and with taps of 2+ steps it
-    loses every point. This player plans as it does (the paddle simulated with its momentum
-    model, `_pong_paddle`, from the keys the player pressed; the paddle's edge aimed at where
-    the ball will arrive, for a steep return), but only among the plans a person holding
-    keys can make (`_hold_plans`: the hold under way, then changes that last at least the
-    player's next drawn hold). Far from a hit it brings the paddle's resting place to the
-    target, moving now rather than later. The ball is what the perception model sees.
-    """
-    noop, up, down = _scripted._action_ids(env, "NOOP", "RIGHT", "LEFT")
-    ale = env.ale
-    s: dict[str, Any] = {"frame": 1 << 62}
-
-    def act(obs: np.ndarray, info: dict[str, Any]) -> int:
-        ram = ale.getRAM()
-        y, bx, by = int(ram[_scripted.PONG_PADDLE]), int(ram[PONG_BALL_X]), int(ram[PONG_BALL_Y])
-        frame = int(info.get("frame", 0))
-        if frame <= s["frame"]:
-            s.update(y=float(y), pot=float(y), prev=float(y), ball=None, seg=None)
-        s["frame"] = frame
-        phase = (ale.getEpisodeFrameNumber() + 1) % 2
-        # the paddle after the last step's keys; the difference from what is seen corrects it
-        key = {up: -1, down: 1}.get(player.key, 0)  # the key it pressed (held or not)
-        y_, pot, prev = _pong_paddle(s["y"], s["pot"], s["prev"], np.array([[key]]), 4, phase)
-        error = 2.0 * (y - float(y_[0]))
-        s.update(y=float(y), pot=float(np.clip(pot[0] + error, *_PG_POT)),
-                 prev=float(np.clip(prev[0] + error, *_PG_POT)))  # fmt: skip
-        last, s["ball"] = s["ball"], ((bx, by) if by else None)
-        if not by:
-            s["seg"] = None
-        target, frames = float(_PG_IDLE_Y), None
-        if by and last is not None:
-            dx, dy = bx - last[0], by - last[1]
-            # the slope since the last bounce, as the scripted demonstrator fits it (the ball's
-            # y moves unevenly from step to step)
-            seg = s["seg"]
-            if seg is None or np.sign(dx) != seg[2] or (dy and seg[3] and np.sign(dy) != seg[3]):
-                seg = s["seg"] = [bx, by, np.sign(dx), np.sign(dy)]
-            seg[3] = seg[3] or np.sign(dy)
-            n = abs(bx - seg[0])
-            vy = (by - seg[1]) / n if n >= 4 else dy / max(abs(dx), 1)
-            if 0 < dx and bx < _PG_HIT_X:
-                frames = _PG_HIT_X - bx
-                at_hit = _reflect(by + vy * frames, *_PG_WALLS)
-                target = at_hit - _PG_EDGES[int(at_hit <= _PG_MID_Y)]
-            elif dx < 0:
-                target = by - _PG_FOLLOW
-        near = frames is not None and frames <= 4 * _PG_HUMAN_PLAN_STEPS
-        steps = (frames + 3) // 4 if near else max(player.hold + player.next_hold + 1, 4)
-        k = (steps, key, max(player.hold, 0), player.next_hold)
-        if k not in _HOLD_PLANS:
-            _HOLD_PLANS[k] = _hold_plans(*k)
-        plans = _HOLD_PLANS[k]
-        if near:  # where the aimed edge is when the ball arrives
-            at = _pong_paddle(s["y"], s["pot"], s["prev"], plans, frames, phase)[0]
-            cost = np.abs(at - target) + 0.01 * np.abs(plans).sum(1)
-        else:  # where the paddle comes to rest (the pot), sooner rather than later
-            rest = _pong_paddle(s["y"], s["pot"], s["prev"], plans, 4 * steps, phase)[1]
-            first_change = np.where((plans == key).all(1), steps, np.argmax(plans != key, 1))
-            cost = np.abs(rest - target) + 0.5 * np.abs(plans).sum(1) + 0.01 * first_change
-        move = int(plans[int(np.argmin(cost)), 0])
-        return down if move > 0 else up if move < 0 else noop
-
-    return act
 
 
 class HumanPlayer:
@@ -403,13 +271,14 @@ class HumanPlayer:
         self.seed = int(seed)
         self.env = env
         self._seen = _SeenEnv(env)
-        if game == "pong":
-            self._scripted = _pong_for_people(self._seen, self)
-        elif game == "boxing":
-            self._scripted = _scripted.boxing(self._seen, reach=_BX_HUMAN_REACH)
+        entry = GAMES[game]
+        human = entry.human
+        assert human is not None and human.perception is not None  # GAMES holds human games
+        if human.play is not None:  # played otherwise than through the demonstrator
+            self._scripted = human.play(self._seen, self)
         else:
-            self._scripted = make_scripted(GAMES[game].scripted, self._seen)
-        self._perceive = _Perception(game, GAMES[game].noise * self.skill.noise)
+            self._scripted = entry.demonstrator(self._seen)
+        self._perceive = _Perception(human.perception, human.noise * self.skill.noise)
         self.release = 0  # NOOP: no key pressed (action 0 in the minimal and full sets)
         self._lapse_p = self.skill.lapses_per_min * STEP_S / 60  # per step
         self._frame = 1 << 62
@@ -465,7 +334,7 @@ class HumanPlayer:
 
 
 def make_human(game: str, skill: str, env: Any, seed: int = 0) -> Policy:
-    """A simulated `skill` player of `game` (pong, breakout, freeway) for `env`.
+    """A simulated `skill` player of `game` (a name in GAMES) for `env`.
 
     `seed` is the recorder's seed; each episode's generator also takes its reset seed.
     """

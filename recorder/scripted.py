@@ -8,16 +8,21 @@ the lanes) and are written for the factory's defaults: frame skip 4, no sticky a
 RAM addresses come from AtariARI's annotations (Anand et al. 2019,
 github.com/mila-iqia/atari-representation-learning, atariari/benchmark/ram_annotations.py)
 where it has them, and otherwise from comparing RAM with the screen frame by frame.
+
+`GAMES`, at the end, is the registry: one `GameEntry` (recorder/games.py) per game, with the
+demonstrator, the RAM it reads and, for the simulated people of recorder/human.py, what a
+person sees late and with noise, the noise scale, the human tester's score and how a person
+plays it (Pong's planner among held keys, `_pong_for_people`; Boxing's looser punch cue).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from datasets.episode import Policy
+from recorder.games import Ball, Cars, GameEntry, Human, Opponent, reflect, registry
 
 
 def cartpole(env: Any) -> Policy:
@@ -61,13 +66,6 @@ _BK_LEFT_WALL, _BK_RIGHT_WALL, _BK_PADDLE_Y, _BK_DEADBAND = 57, 198, 180, 10
 _BK_OFFSETS, _BK_STALL, _BK_STALL_DEADBAND = (-9, -3, -15, -6, -12), 300, 3
 
 
-def _reflect(x: float, lo: float, hi: float) -> float:
-    """Where a ball moving freely to x ends up between walls at lo and hi."""
-    width = hi - lo
-    y = (x - lo) % (2 * width)
-    return lo + (y if y <= width else 2 * width - y)
-
-
 def breakout(env: Any) -> Policy:
     """Move the paddle to where the falling ball will cross the paddle's row; else FIRE.
 
@@ -102,7 +100,7 @@ def breakout(env: Any) -> Policy:
         target = float(x)
         if state["y"] >= 0 and y > state["y"]:  # falling: predict the crossing of the paddle row
             dx, dy = x - state["x"], y - state["y"]
-            target = _reflect(x + dx * (_BK_PADDLE_Y - y) / dy, _BK_LEFT_WALL, _BK_RIGHT_WALL)
+            target = reflect(x + dx * (_BK_PADDLE_Y - y) / dy, _BK_LEFT_WALL, _BK_RIGHT_WALL)
         state.update(x=x, y=y)
         target += _BK_OFFSETS[state["offset"] % len(_BK_OFFSETS)]
         band = _BK_DEADBAND if state["stall"] < _BK_STALL else _BK_STALL_DEADBAND
@@ -223,7 +221,7 @@ def pong(env: Any) -> Policy:
             vy = seg[4] if seg[4] is not None else dy / max(abs(dx), 1)
             if 0 < dx and bx < _PG_HIT_X:
                 frames = _PG_HIT_X - bx
-                ball_at_hit = _reflect(by + vy * frames, *_PG_WALLS)
+                ball_at_hit = reflect(by + vy * frames, *_PG_WALLS)
                 target = ball_at_hit - _PG_EDGES[int(ball_at_hit <= _PG_MID_Y)]
             elif dx < 0:
                 target = by - _PG_FOLLOW
@@ -237,6 +235,100 @@ def pong(env: Any) -> Policy:
             move = int(np.argmin(np.abs(pots - target))) - 1
         y_, pot, prev = _pong_paddle(s["y"], s["pot"], s["prev"], np.array([[move]]), 4, phase)
         s.update(y=float(y_[0]), pot=float(pot[0]), prev=float(prev[0]))
+        return down if move > 0 else up if move < 0 else noop
+
+    return act
+
+
+# Pong for the simulated people (recorder/human.py): the same planning among held keys only.
+def _hold_plans(steps: int, key: int, forced: int, hold: int) -> np.ndarray:
+    """The move sequences over `steps` steps that a player holding keys can make.
+
+    Moves are -1 (up), 0 (no key), +1 (down). The player keeps `key` for `forced` steps
+    (a hold under way), then for c >= 0 more, then changes to another move for at least
+    `hold` steps, then may change once more (to the end). Rows with fewer moves come first.
+    """
+    forced = min(forced, steps)
+    head = (key,) * forced
+    plans = {(key,) * steps}
+    for c in range(steps - forced + 1):
+        for a in {-1, 0, 1} - {key}:
+            for run in range(hold, steps - forced - c + hold + 1):
+                seq = head + (key,) * c + (a,) * run
+                plans.add((seq + (a,) * steps)[:steps])
+                if len(seq) < steps:
+                    plans.update((seq + (b,) * steps)[:steps] for b in {-1, 0, 1} - {a})
+    return np.array(sorted(plans, key=lambda p: (sum(map(abs, p)), p)), np.float64)
+
+
+_HOLD_PLANS: dict[tuple[int, int, int, int], np.ndarray] = {}
+_PG_HUMAN_PLAN_STEPS = 12  # within this many steps of the hit, plan the moves exactly
+
+
+def _pong_for_people(env: Any, player: Any) -> Policy:
+    """Pong as a person plays it: the scripted demonstrator's plan, made of held keys.
+
+    The scripted demonstrator's exact plans rely on one-step moves (a two-step tap moves the
+    paddle's controller 46 units, the paddle's reach is 19), and with taps of 2+ steps it
+    loses every point. This player plans as it does (the paddle simulated with its momentum
+    model, `_pong_paddle`, from the keys the player pressed; the paddle's edge aimed at where
+    the ball will arrive, for a steep return), but only among the plans a person holding
+    keys can make (`_hold_plans`: the hold under way, then changes that last at least the
+    player's next drawn hold). Far from a hit it brings the paddle's resting place to the
+    target, moving now rather than later. The ball is what the perception model sees.
+    """
+    noop, up, down = _action_ids(env, "NOOP", "RIGHT", "LEFT")
+    ale = env.ale
+    s: dict[str, Any] = {"frame": 1 << 62}
+
+    def act(obs: np.ndarray, info: dict[str, Any]) -> int:
+        ram = ale.getRAM()
+        y, bx, by = int(ram[PONG_PADDLE]), int(ram[PONG_BALL_X]), int(ram[PONG_BALL_Y])
+        frame = int(info.get("frame", 0))
+        if frame <= s["frame"]:
+            s.update(y=float(y), pot=float(y), prev=float(y), ball=None, seg=None)
+        s["frame"] = frame
+        phase = (ale.getEpisodeFrameNumber() + 1) % 2
+        # the paddle after the last step's keys; the difference from what is seen corrects it
+        key = {up: -1, down: 1}.get(player.key, 0)  # the key it pressed (held or not)
+        y_, pot, prev = _pong_paddle(s["y"], s["pot"], s["prev"], np.array([[key]]), 4, phase)
+        error = 2.0 * (y - float(y_[0]))
+        s.update(y=float(y), pot=float(np.clip(pot[0] + error, *_PG_POT)),
+                 prev=float(np.clip(prev[0] + error, *_PG_POT)))  # fmt: skip
+        last, s["ball"] = s["ball"], ((bx, by) if by else None)
+        if not by:
+            s["seg"] = None
+        target, frames = float(_PG_IDLE_Y), None
+        if by and last is not None:
+            dx, dy = bx - last[0], by - last[1]
+            # the slope since the last bounce, as the scripted demonstrator fits it (the ball's
+            # y moves unevenly from step to step)
+            seg = s["seg"]
+            if seg is None or np.sign(dx) != seg[2] or (dy and seg[3] and np.sign(dy) != seg[3]):
+                seg = s["seg"] = [bx, by, np.sign(dx), np.sign(dy)]
+            seg[3] = seg[3] or np.sign(dy)
+            n = abs(bx - seg[0])
+            vy = (by - seg[1]) / n if n >= 4 else dy / max(abs(dx), 1)
+            if 0 < dx and bx < _PG_HIT_X:
+                frames = _PG_HIT_X - bx
+                at_hit = reflect(by + vy * frames, *_PG_WALLS)
+                target = at_hit - _PG_EDGES[int(at_hit <= _PG_MID_Y)]
+            elif dx < 0:
+                target = by - _PG_FOLLOW
+        near = frames is not None and frames <= 4 * _PG_HUMAN_PLAN_STEPS
+        steps = (frames + 3) // 4 if near else max(player.hold + player.next_hold + 1, 4)
+        k = (steps, key, max(player.hold, 0), player.next_hold)
+        if k not in _HOLD_PLANS:
+            _HOLD_PLANS[k] = _hold_plans(*k)
+        plans = _HOLD_PLANS[k]
+        if near:  # where the aimed edge is when the ball arrives
+            at = _pong_paddle(s["y"], s["pot"], s["prev"], plans, frames, phase)[0]
+            cost = np.abs(at - target) + 0.01 * np.abs(plans).sum(1)
+        else:  # where the paddle comes to rest (the pot), sooner rather than later
+            rest = _pong_paddle(s["y"], s["pot"], s["prev"], plans, 4 * steps, phase)[1]
+            first_change = np.where((plans == key).all(1), steps, np.argmax(plans != key, 1))
+            cost = np.abs(rest - target) + 0.5 * np.abs(plans).sum(1) + 0.01 * first_change
+        move = int(plans[int(np.argmin(cost)), 0])
         return down if move > 0 else up if move < 0 else noop
 
     return act
@@ -362,19 +454,63 @@ def boxing(env: Any, reach: int = _BX_REACH) -> Policy:
     return act
 
 
-SCRIPTED: dict[str, tuple[str, Callable[[Any], Policy]]] = {
-    # name: (game it plays, factory)
-    "cartpole": ("CartPole-v1", cartpole),
-    "mountaincar": ("MountainCar-v0", mountaincar),
-    "breakout": ("Breakout", breakout),
-    "pong": ("Pong", pong),
-    "freeway": ("Freeway", freeway),
-    "boxing": ("Boxing", boxing),
-}
+# A person punches on a looser cue than the demonstrator: within 10 units of the spot, not 6
+# (calibrated; see recorder/human.py)
+_BX_HUMAN_REACH = 10
+
+
+def _boxing_for_people(env: Any, player: Any) -> Policy:
+    """Boxing as a person plays it: the demonstrator, punching on the looser cue."""
+    return boxing(env, reach=_BX_HUMAN_REACH)
+
+
+# The games, one entry each: the demonstrator, the RAM it reads and, for the simulated people
+# (recorder/human.py), what a person sees late and with noise, the noise scale (RAM units;
+# Freeway: the time-to-contact fraction), how the person plays it and the human tester's score
+# (Mnih et al. 2015, Extended Data Table 2).
+GAMES: dict[str, GameEntry] = registry(
+    GameEntry("cartpole", "CartPole-v1", cartpole),
+    GameEntry("mountaincar", "MountainCar-v0", mountaincar),
+    GameEntry(
+        "breakout", "Breakout", breakout,
+        ram={"paddle": BREAKOUT_PADDLE, "ball_x": BREAKOUT_BALL_X, "ball_y": BREAKOUT_BALL_Y,
+             "score": BREAKOUT_SCORE},
+        human=Human(
+            Ball(BREAKOUT_BALL_X, BREAKOUT_BALL_Y, axis=0, walls=(_BK_LEFT_WALL, _BK_RIGHT_WALL)),
+            noise=0.3, reference=31.8,
+        ),
+    ),
+    GameEntry(
+        "pong", "Pong", pong,
+        ram={"paddle": PONG_PADDLE, "ball_x": PONG_BALL_X, "ball_y": PONG_BALL_Y},
+        human=Human(
+            Ball(PONG_BALL_X, PONG_BALL_Y, axis=1, walls=_PG_WALLS),
+            noise=0.25, reference=9.3, play=_pong_for_people,
+        ),
+    ),
+    GameEntry(
+        "freeway", "Freeway", freeway,
+        ram={"chicken_y": FREEWAY_CHICKEN_Y, "cars": FREEWAY_CARS},
+        human=Human(
+            Cars(FREEWAY_CARS, tuple(int(d) for d in _FW_DIRECTION),
+                 column=(_FW_HIT_X[0] + _FW_HIT_X[1]) // 2),
+            noise=0.01, reference=29.6,
+        ),
+    ),
+    GameEntry(
+        "boxing", "Boxing", boxing,
+        ram={"player_x": BOXING_PLAYER_X, "player_y": BOXING_PLAYER_Y,
+             "enemy_x": BOXING_ENEMY_X, "enemy_y": BOXING_ENEMY_Y, "arm": BOXING_ARM},
+        human=Human(
+            Opponent(BOXING_ENEMY_X, BOXING_ENEMY_Y, bounds=(_BX_X, _BX_Y)),
+            noise=2.0, reference=4.3, play=_boxing_for_people,
+        ),
+    ),
+)  # fmt: skip
 
 
 def make_scripted(name: str, env: Any) -> Policy:
     """The scripted demonstrator `name` for `env`; ValueError names the known ones."""
-    if name not in SCRIPTED:
-        raise ValueError(f"unknown scripted policy {name!r}; known: {', '.join(sorted(SCRIPTED))}")
-    return SCRIPTED[name][1](env)
+    if name not in GAMES:
+        raise ValueError(f"unknown scripted policy {name!r}; known: {', '.join(sorted(GAMES))}")
+    return GAMES[name].demonstrator(env)

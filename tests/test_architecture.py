@@ -64,3 +64,98 @@ def test_no_circle_among_the_experiments_modules():
 
     circles = sorted(m for m in graph if reaches(m, m, {m}))
     assert not circles, {m: sorted(graph[m]) for m in circles}
+
+
+# Private names (a leading underscore) are a module's own: no other module imports them or
+# reads them off an imported module. The exceptions, each with its reason:
+PRIVATE_ALLOWED = {
+    # datasets/ is not this change's to edit: digests.py should make `_plain` public
+    "datasets/index.py: from datasets.digests import _plain": "the attrs as JSON, one spelling",
+}
+PACKAGES = ("cli.py", "datasets", "dqfd", "recorder", "experiments", "benchmarks")
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(REPO).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def is_module(name: str) -> bool:
+    """Whether the dotted `name` is one of the project's modules or packages."""
+    path = REPO.joinpath(*name.split("."))
+    return path.with_suffix(".py").is_file() or (path / "__init__.py").is_file()
+
+
+def private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def dotted(node: ast.expr) -> str | None:
+    """`a.b.c` for an expression that is a chain of names, else None."""
+    if isinstance(node, ast.Name):
+        return node.id
+    if isinstance(node, ast.Attribute) and (head := dotted(node.value)):
+        return f"{head}.{node.attr}"
+    return None
+
+
+def private_uses(source: str, me: str) -> list[str]:
+    """Module `me`'s uses of another project module's private names: `from m import _x`, `m._x`."""
+    tree, uses = ast.parse(source), []
+    modules: dict[str, str] = {}  # local name -> the project module it is bound to
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] in ROOMS:
+                    local = a.asname or a.name.split(".")[0]
+                    modules[local] = a.name if a.asname else local
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            if node.module.split(".")[0] not in ROOMS or node.module == me:
+                continue
+            for a in node.names:
+                if private(a.name):
+                    uses.append(f"from {node.module} import {a.name}")
+                elif is_module(f"{node.module}.{a.name}"):
+                    modules[a.asname or a.name] = f"{node.module}.{a.name}"
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and private(node.attr):
+            head = dotted(node.value)
+            if head is None or head.split(".")[0] not in modules:
+                continue
+            first, _, rest = head.partition(".")
+            target = modules[first] + (f".{rest}" if rest else "")
+            if target != me and is_module(target):
+                uses.append(f"{head}.{node.attr}")
+    return uses
+
+
+def test_no_module_uses_another_modules_private_names():
+    paths = [REPO / "cli.py"] + [
+        p
+        for package in PACKAGES[1:]
+        for p in sorted((REPO / package).rglob("*.py"))
+        if "runs" not in p.relative_to(REPO).parts
+    ]
+    wrong = [
+        f"{path.relative_to(REPO)}: {use}"
+        for path in paths
+        for use in private_uses(path.read_text(), module_name(path))
+        if f"{path.relative_to(REPO)}: {use}" not in PRIVATE_ALLOWED
+    ]
+    assert not wrong, wrong
+
+
+def test_the_private_names_check_sees_both_spellings():
+    source = (
+        "from recorder import scripted as s\n"
+        "from recorder.scripted import _action_ids, make_scripted\n"
+        "import recorder.scripted\n"
+        "import numpy as np\n"
+        "s._reflect, recorder.scripted._BX_X, s.__name__, s.GAMES._x, np._private\n"
+    )
+    assert sorted(private_uses(source, "recorder.human")) == sorted(
+        ["from recorder.scripted import _action_ids", "s._reflect", "recorder.scripted._BX_X"]
+    )
+    # a module's own private names are its own
+    own = "import recorder.scripted\nrecorder.scripted._BX_X\n"
+    assert private_uses(own, "recorder.scripted") == []

@@ -23,10 +23,10 @@ from recorder.human import (
     SKILLS,
     STEP_S,
     HumanPlayer,
-    _hold_plans,
     hold_steps,
     reaction_delays,
 )
+from recorder.scripted import _hold_plans
 
 
 def record(tmp_path, game: str, *args: str, policy: str | None = None):
@@ -228,3 +228,29 @@ def test_boxing_through_the_cli(tmp_path):
     assert runs(ep.actions)[:-1].min() >= MIN_HOLD_STEPS
     factory, source = resolve_policy("human:boxing:expert", settings_for("boxing"), seed=0)
     assert source == "policy:human:boxing:expert"
+
+
+def test_every_human_game_has_a_perception_model_and_a_reference_score():
+    from recorder.games import PERCEPTIONS
+    from recorder.human import GAMES, HUMAN_REFERENCE
+
+    assert sorted(GAMES) == sorted(HUMAN_REFERENCE) == ["boxing", "breakout", "freeway", "pong"]
+    for name, entry in GAMES.items():
+        assert isinstance(entry.human.perception, PERCEPTIONS), name
+        assert HUMAN_REFERENCE[name] == entry.human.reference > 0, name
+        assert entry.ram and all(isinstance(a, (int, slice)) for a in entry.ram.values()), name
+
+
+def test_a_human_game_without_a_perception_model_or_a_reference_is_refused():
+    from recorder.games import Ball, GameEntry, Human, registry
+    from recorder.scripted import breakout
+
+    ball = Ball(99, 101, axis=0, walls=(57, 198))
+    GameEntry("new", "Breakout", breakout, human=Human(ball, noise=0.3, reference=31.8))
+    with pytest.raises(ValueError, match="'new' has no perception model"):
+        GameEntry("new", "Breakout", breakout, human=Human(noise=0.3, reference=31.8))
+    with pytest.raises(ValueError, match="'new' has no human reference score"):
+        GameEntry("new", "Breakout", breakout, human=Human(ball, noise=0.3))
+    GameEntry("new", "Breakout", breakout)  # no simulated people: nothing more is needed
+    with pytest.raises(ValueError, match="registered twice"):
+        registry(GameEntry("new", "Breakout", breakout), GameEntry("new", "Pong", breakout))

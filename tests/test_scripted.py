@@ -177,3 +177,12 @@ def test_boxing_wins_by_knockout_through_the_cli(tmp_path):
     # knockout at 100 points, before the 2-minute clock (1,780 steps); measured 84 in 1,209
     assert info.end_reason == "game_over" and ep.length < 1500, ep.length
     assert info.score >= 60, info.score
+
+
+def test_record_help_names_the_registrys_games():
+    from recorder.human import GAMES as HUMAN_GAMES
+    from recorder.scripted import GAMES
+
+    text = " ".join(CliRunner().invoke(main, ["record", "--help"]).output.split())
+    assert f"scripted:<name> ({', '.join(sorted(GAMES))})" in text, text
+    assert f"games {', '.join(sorted(HUMAN_GAMES))};" in text, text
