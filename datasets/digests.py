@@ -30,23 +30,23 @@ def data_digest(rows: np.ndarray, value: int = 0) -> int:
     return zlib.crc32(a.reshape(-1).view(np.uint8), value) & 0xFFFFFFFF
 
 
-def _plain(value: Any) -> Any:
+def plain_value(value: Any) -> Any:
     """An attribute value as plain JSON data (numpy scalars and arrays, bytes as text)."""
     if isinstance(value, bytes):
         return value.decode("utf-8", "backslashreplace")
     if isinstance(value, np.ndarray):
-        return [_plain(v) for v in value.tolist()]
+        return [plain_value(v) for v in value.tolist()]
     if isinstance(value, np.generic):
-        return _plain(value.item())
+        return plain_value(value.item())
     if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
+        return [plain_value(v) for v in value]
     return value
 
 
 def canonical_attrs(attrs: Mapping[str, Any]) -> str:
     """The attributes (all but ATTRS_DIGEST) as one canonical JSON text: sorted keys, no
     spaces, non-ASCII escaped."""
-    plain = {str(k): _plain(v) for k, v in attrs.items() if k != ATTRS_DIGEST}
+    plain = {str(k): plain_value(v) for k, v in attrs.items() if k != ATTRS_DIGEST}
     return json.dumps(plain, sort_keys=True, separators=(",", ":"), default=repr)
 
 
@@ -58,7 +58,7 @@ def attrs_digest(attrs: Mapping[str, Any]) -> int:
 def stored_digest(attrs: Mapping[str, Any], key: str) -> int | str:
     """The digest stored under `key`, or a text saying why there is none usable."""
     try:
-        value = _plain(attrs[key])
+        value = plain_value(attrs[key])
     except KeyError:
         return f"no {key} attribute"
     except (OSError, RuntimeError, ValueError, TypeError):  # a damaged object header

@@ -21,7 +21,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from datasets.digests import DATA_DIGEST, _plain
+from datasets.digests import DATA_DIGEST, plain_value
 
 INDEX = "index"  # the root dataset
 INDEX_CHUNK_BYTES = 1 << 12  # 4 KiB: an append rewrites the last chunk, ~4 rows
@@ -61,7 +61,7 @@ def encode_row(
     """One index line (with its newline) for an episode group's attributes and datasets."""
     members = {
         "episode": episode,
-        "attrs": {str(k): _plain(v) for k, v in attrs.items()},
+        "attrs": {str(k): plain_value(v) for k, v in attrs.items()},
         "datasets": {
             k: [list(f.shape), f.dtype.str, bool(f.fletcher32), f.crc32]
             for k, f in sorted(datasets.items())
@@ -172,7 +172,7 @@ def _one_side(key: str, row: Mapping[str, Any], group: Mapping[str, Any], noun: 
 def attr_differences(row_attrs: Mapping[str, Any], attrs: Mapping[str, Any]) -> list[str]:
     """How a row's attributes differ from a group's (each attribute by name); empty when they
     agree."""
-    plain = {str(k): _plain(v) for k, v in attrs.items()}
+    plain = {str(k): plain_value(v) for k, v in attrs.items()}
     if plain == row_attrs:
         return []
     out = []

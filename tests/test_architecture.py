@@ -68,10 +68,7 @@ def test_no_circle_among_the_experiments_modules():
 
 # Private names (a leading underscore) are a module's own: no other module imports them or
 # reads them off an imported module. The exceptions, each with its reason:
-PRIVATE_ALLOWED = {
-    # datasets/ is not this change's to edit: digests.py should make `_plain` public
-    "datasets/index.py: from datasets.digests import _plain": "the attrs as JSON, one spelling",
-}
+PRIVATE_ALLOWED: dict[str, str] = {}  # "path: use" -> why it may stay (none now)
 PACKAGES = ("cli.py", "datasets", "dqfd", "recorder", "experiments", "benchmarks")
 
 
