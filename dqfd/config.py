@@ -14,12 +14,18 @@ import re
 from dataclasses import dataclass, fields
 from typing import Any
 
-SUPERVISED_KINDS = ("margin", "cross_entropy")
-TD_KINDS = ("huber", "mse")
-PRECISIONS = ("auto", "fp32", "bf16")
-INITS = ("auto", "he", "torch")  # dqfd.network.initialize
+# The values of each string field with a fixed set of them, checked by `Config.problems` and
+# dispatched on by one function each, which raises on any other value (tests/test_kinds.py).
+SUPERVISED_KINDS = ("margin", "cross_entropy")  # dqfd.loss.supervised_loss
+TD_KINDS = ("huber", "mse")  # dqfd.loss.td_loss
+PRECISIONS = ("auto", "fp32", "bf16")  # dqfd.precision.resolve_precision, dqfd.memory
+INITS = ("auto", "he", "torch")  # dqfd.network.resolve_init, then initialize
+FIELD_KINDS = {"supervised": SUPERVISED_KINDS, "td_loss": TD_KINDS, "init": INITS,
+               "precision": PRECISIONS}  # fmt: skip
 LOSS_WEIGHTS = ("lambda_dq", "lambda_nstep", "lambda_supervised", "lambda_l2")
-SEED_MAX = 2**63 - 1  # torch.manual_seed and numpy's SeedSequence take any seed up to here
+# --seed of train: seeds torch.manual_seed and numpy's SeedSequence, which take any seed up to
+# here (the reset seeds of games, which files store, are bounded by cli.RESET_SEED_MAX)
+TRAIN_SEED_MAX = 2**63 - 1
 
 
 def flag(name: str) -> str:
@@ -97,8 +103,7 @@ class Config:
         ]
         if problems:
             return problems  # the range checks below assume finite numbers
-        for name, kinds in (("supervised", SUPERVISED_KINDS), ("td_loss", TD_KINDS),
-                            ("init", INITS), ("precision", PRECISIONS)):  # fmt: skip
+        for name, kinds in FIELD_KINDS.items():
             if getattr(self, name) not in kinds:
                 problems.append(f"{flag(name)} must be one of {', '.join(kinds)}")
         for name in (
@@ -120,8 +125,8 @@ class Config:
                      "alpha", "eps_demo", "eps_agent"):  # fmt: skip
             if getattr(self, name) < 0:
                 problems.append(f"{flag(name)} must be >= 0, got {getattr(self, name)}")
-        if not 0 <= self.seed <= SEED_MAX:
-            problems.append(f"{flag('seed')} must be in 0..{SEED_MAX}, got {self.seed}")
+        if not 0 <= self.seed <= TRAIN_SEED_MAX:
+            problems.append(f"{flag('seed')} must be in 0..{TRAIN_SEED_MAX}, got {self.seed}")
         for name in ("lr", "adam_eps"):
             if getattr(self, name) <= 0:
                 problems.append(f"{flag(name)} must be > 0, got {getattr(self, name)}")

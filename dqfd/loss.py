@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from dqfd.config import Config
+from dqfd.config import SUPERVISED_KINDS, TD_KINDS, Config
 
 # The names of the loss terms, the one list train.py and runlog.py derive theirs from: the
 # minibatch terms (J_DQ, J_n, J_E), the L2 term (J_L2 = ||theta||^2, read from the weights when
@@ -90,10 +90,28 @@ def l2_penalty(params: Iterable[torch.Tensor]) -> torch.Tensor:
     return torch.stack([p.pow(2).sum() for p in params]).sum()
 
 
-def _td(delta: torch.Tensor, kind: str) -> torch.Tensor:
-    if kind == "huber":
-        return F.huber_loss(delta, torch.zeros_like(delta), reduction="none", delta=1.0)
-    return delta.pow(2)
+def td_loss(delta: torch.Tensor, kind: str) -> torch.Tensor:
+    """Per sample loss of the TD errors `delta`: `kind` one of TD_KINDS (Huber, delta 1, or
+    the square)."""
+    match kind:
+        case "huber":
+            return F.huber_loss(delta, torch.zeros_like(delta), reduction="none", delta=1.0)
+        case "mse":
+            return delta.pow(2)
+    raise ValueError(f"unknown td_loss {kind!r}; known: {', '.join(TD_KINDS)}")
+
+
+def supervised_loss(
+    q: torch.Tensor, actions: torch.Tensor, kind: str, margin: float
+) -> torch.Tensor:
+    """Per sample supervised loss J_E of the demonstrated `actions`: `kind` one of
+    SUPERVISED_KINDS (the large-margin loss, or cross-entropy of softmax Q)."""
+    match kind:
+        case "margin":
+            return margin_loss(q, actions, margin)
+        case "cross_entropy":
+            return F.cross_entropy(q, actions, reduction="none")
+    raise ValueError(f"unknown supervised {kind!r}; known: {', '.join(SUPERVISED_KINDS)}")
 
 
 def dqfd_loss(
@@ -110,7 +128,7 @@ def dqfd_loss(
         assert x.next_online is not None and x.next_target is not None
         y1 = double_dqn_target(x.rewards, x.discounts, x.next_online, x.next_target)
         delta1 = y1 - q_sa
-        j_dq = _td(delta1, cfg.td_loss)
+        j_dq = td_loss(delta1, cfg.td_loss)
         per_sample = per_sample + cfg.lambda_dq * j_dq
         td_errors = delta1.detach().abs()
         parts["dq"] = (w * j_dq).mean().detach()
@@ -118,16 +136,13 @@ def dqfd_loss(
         assert x.n_next_online is not None and x.n_next_target is not None
         yn = double_dqn_target(x.n_returns, x.n_discounts, x.n_next_online, x.n_next_target)
         deltan = yn - q_sa
-        j_n = _td(deltan, cfg.td_loss)
+        j_n = td_loss(deltan, cfg.td_loss)
         per_sample = per_sample + cfg.lambda_nstep * j_n
         if cfg.lambda_dq <= 0:
             td_errors = deltan.detach().abs()
         parts["nstep"] = (w * j_n).mean().detach()
     if cfg.lambda_supervised > 0:
-        if cfg.supervised == "margin":
-            j_e = margin_loss(x.q, x.actions, cfg.margin)
-        else:
-            j_e = F.cross_entropy(x.q, x.actions, reduction="none")
+        j_e = supervised_loss(x.q, x.actions, cfg.supervised, cfg.margin)
         j_e = j_e * x.is_demo.to(j_e.dtype)
         per_sample = per_sample + cfg.lambda_supervised * j_e
         parts["supervised"] = (w * j_e).mean().detach()

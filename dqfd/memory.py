@@ -10,7 +10,7 @@ on top, so a configuration refused here could never have run.
 from __future__ import annotations
 
 from datasets.preflight import available_bytes
-from dqfd.config import Config
+from dqfd.config import PRECISIONS, Config
 
 STATES_PER_SAMPLE = 3  # s, s' and s_{t+n}
 BYTES_PER_VALUE = {"fp32": 1 + 4, "bf16": 1 + 2}  # the uint8 gather and its converted copy
@@ -18,7 +18,14 @@ BYTES_PER_VALUE = {"fp32": 1 + 4, "bf16": 1 + 2}  # the uint8 gather and its con
 
 def batch_bytes(cfg: Config, state_values: int) -> int:
     """The floor of one update's memory for states of `state_values` numbers each."""
-    per_value = BYTES_PER_VALUE.get(cfg.precision, BYTES_PER_VALUE["fp32"])  # auto: the larger
+    match cfg.precision:
+        case "fp32" | "auto":  # auto: the larger
+            per_value = BYTES_PER_VALUE["fp32"]
+        case "bf16":
+            per_value = BYTES_PER_VALUE["bf16"]
+        case _:
+            known = ", ".join(PRECISIONS)
+            raise ValueError(f"unknown precision {cfg.precision!r}; known: {known}")
     return cfg.batch_size * STATES_PER_SAMPLE * state_values * per_value
 
 

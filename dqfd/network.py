@@ -100,17 +100,32 @@ def initialize(net: nn.Module, kind: str) -> nn.Module:
     """Re-initialise `net`'s weights: "torch" keeps torch's defaults (uniform, bound
     1/sqrt(fan_in) for weights and biases); "he" draws each hidden layer's weights from
     N(0, 2 / fan_in) (He et al. 2015, for ReLU) and each output layer's from N(0, 1 / fan_in),
-    with zero biases, so activations keep their scale through the layers."""
-    if kind == "torch":
-        return net
-    if kind != "he":  # "auto" is resolved by build_network
-        raise ValueError(f"unknown init {kind!r}; known: {', '.join(INITS)}")
-    for m in net.modules():
-        if isinstance(m, (nn.Conv2d, nn.Linear)):
-            relu = not isinstance(m, OutputLinear)
-            nn.init.kaiming_normal_(m.weight, nonlinearity="relu" if relu else "linear")
-            nn.init.zeros_(m.bias)
-    return net
+    with zero biases, so activations keep their scale through the layers. "auto" is resolved
+    by `resolve_init` first."""
+    match kind:
+        case "torch":
+            return net
+        case "he":
+            for m in net.modules():
+                if isinstance(m, (nn.Conv2d, nn.Linear)):
+                    relu = not isinstance(m, OutputLinear)
+                    nn.init.kaiming_normal_(m.weight, nonlinearity="relu" if relu else "linear")
+                    nn.init.zeros_(m.bias)
+            return net
+        case "auto":
+            raise ValueError("init 'auto' names no initialisation: resolve it first (resolve_init)")
+    raise ValueError(f"unknown init {kind!r}; known: {', '.join(INITS)}")
+
+
+def resolve_init(init: str, frames: bool) -> str:
+    """`init` (one of INITS) -> "he" or "torch": "auto" is He for the Atari network of frame
+    observations and torch's default for the vector MLP (see `build_network`)."""
+    match init:
+        case "auto":
+            return "he" if frames else "torch"
+        case "he" | "torch":
+            return init
+    raise ValueError(f"unknown init {init!r}; known: {', '.join(INITS)}")
 
 
 def build_network(
@@ -131,9 +146,9 @@ def build_network(
         if obs_shape[1:] != (84, 84):
             raise ValueError(f"the Atari network takes (stack, 84, 84) input, got {obs_shape}")
         net = AtariQNetwork(obs_shape[0], n_actions, dueling)
-        return initialize(net, "he" if init == "auto" else init)
+        return initialize(net, resolve_init(init, frames=True))
     if len(obs_shape) == 1:
         net = VectorQNetwork(obs_shape[0], n_actions, mlp_hidden, mlp_layers, dueling)
-        return initialize(net, "torch" if init == "auto" else init)
+        return initialize(net, resolve_init(init, frames=False))
     raise ValueError(f"no network for observations of shape {obs_shape}")
 

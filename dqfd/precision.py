@@ -47,15 +47,16 @@ def resolve_precision(name: str, device: torch.device, frames: bool = True) -> t
     network of frame observations where `device` has bf16 matrix support, else fp32; the small
     MLP of vector observations stays fp32 (on the CPU bf16 makes its update about 1.3x slower:
     its time goes to per-layer overheads, not to matrix products)."""
-    if name not in PRECISIONS:
-        raise ValueError(f"unknown precision {name!r}; choose {', '.join(PRECISIONS)}")
-    if name != "auto":
-        return name, f"--precision {name}"
-    device = torch.device(device)
-    ok, why = bf16_support(device)
-    if ok and not frames and device.type == "cpu":
-        return "fp32", f"auto: {why}, but the vector-observation MLP is faster in fp32"
-    return ("bf16" if ok else "fp32"), f"auto: {why}"
+    match name:
+        case "fp32" | "bf16":
+            return name, f"--precision {name}"
+        case "auto":
+            device = torch.device(device)
+            ok, why = bf16_support(device)
+            if ok and not frames and device.type == "cpu":
+                return "fp32", f"auto: {why}, but the vector-observation MLP is faster in fp32"
+            return ("bf16" if ok else "fp32"), f"auto: {why}"
+    raise ValueError(f"unknown precision {name!r}; known: {', '.join(PRECISIONS)}")
 
 
 class ComputeCopy:
