@@ -519,7 +519,9 @@ def inspect(
 
 
 # --- record --------------------------------------------------------------------------------
-SEED_MAX = 2**32 - 1  # record --seed; episode k gets seed + k, far inside the file's int64
+# --seed of record, eval and watch: the games' reset seeds start there (record: episode k gets
+# seed + k, far inside the file's int64); the training seed is bounded by config.TRAIN_SEED_MAX
+RESET_SEED_MAX = 2**32 - 1
 MAX_MINUTES = round((2**31 - 1) / 3600)  # ALE counts frames in an int32 (60 frames/s)
 
 
@@ -589,7 +591,7 @@ def _load_checkpoint_policy(path: str, settings: Any) -> Any:
 )
 @click.option(
     "--seed",
-    type=click.IntRange(0, SEED_MAX),
+    type=click.IntRange(0, RESET_SEED_MAX),
     help="Reset seed of the first episode (then +1 each).",
 )
 @click.option("--rgb/--no-rgb", default=False, help="Also store the full-resolution screen.")
@@ -901,7 +903,7 @@ def train(
 @click.option(
     "--video", type=click.Path(dir_okay=False), help="Write the first episode (.gif or .mp4)."
 )
-@click.option("--seed", type=click.IntRange(0, SEED_MAX), default=0, show_default=True)
+@click.option("--seed", type=click.IntRange(0, RESET_SEED_MAX), default=0, show_default=True)
 @click.option("--max-steps", type=click.IntRange(min=1), help="Cut each episode after N steps.")
 @click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda.")
 @click.option(
@@ -963,7 +965,7 @@ def eval_command(
 @click.option("--episodes", type=click.IntRange(min=1), help="Stop after N (default: at Esc).")
 @click.option(
     "--seed",
-    type=click.IntRange(0, SEED_MAX),
+    type=click.IntRange(0, RESET_SEED_MAX),
     default=0,
     show_default=True,
     help="The games of dqfd eval --seed.",
@@ -1029,6 +1031,38 @@ def watch(
     except pygame.error as e:
         raise click.ClickException(f"cannot open the game window ({e})") from None
     click.echo(f"{run_dir}: {watch_summary(result)} (eps {games.eps:g})")
+
+
+# --- merge ---------------------------------------------------------------------------------
+@main.command()
+@click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=str))
+@click.option("--out", required=True, type=click.Path(path_type=str), help="New demo file.")
+@interrupt_exits(lambda kw: f"{kw['out']} was not made (a merge writes it only when it "
+                 "completes)", sigterm=True)  # fmt: skip
+@one_line_errors
+def merge(inputs: tuple[str, ...], out: str) -> None:
+    """Copy every episode of the demo files INPUTS, in order, into the new demo file --out.
+
+    Each input is validated first (frames and digests) and all must have the same settings;
+    --out must not exist, and appears only once it is complete and valid, in the current
+    format version. The inputs are left as they are."""
+    from pathlib import Path
+
+    from datasets.collection import merge_new
+
+    for path in inputs:
+        if not Path(path).is_file():
+            raise click.ClickException(f"{_shown(path)}: no such demo file")
+    _check_path("--out", out)
+    if Path(out).exists():
+        raise click.ClickException(f"--out {_shown(out)}: already exists; merge writes a new file")
+
+    def progress(done: int, total: int) -> None:
+        click.echo(f"  episode {done}/{total}", err=True)
+
+    result = merge_new(inputs, out, progress=progress)
+    files = f"{len(inputs)} file{'s' * (len(inputs) != 1)}"
+    click.echo(f"{_shown(out)}: merged {result.episodes} episodes of {files}")
 
 
 # --- import / export -------------------------------------------------------------------------

@@ -1,10 +1,12 @@
 """Work with episodes across demo files: iterate, filter by score/source/length, merge.
 
 Filters look at episode attributes only; frames are read when an episode is loaded.
+`merge_new` is `dqfd merge`: a merge into a new file that appears only complete and valid.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import fnmatch
 import os
 from collections.abc import Callable, Iterator, Sequence
@@ -12,11 +14,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from datasets.format import Episode
+from datasets.locks import WriterLock
+from datasets.preflight import output_problem, remove_stale, temp_path, temp_prefix
 from datasets.reader import DemoFile, EpisodeInfo
 from datasets.validate import validate
 from datasets.writer import DemoWriter, SettingsMismatchError
 
 PathLike = str | os.PathLike
+MERGE_TEMP = "merging"  # `merge_new` builds its output in temp_path(output, MERGE_TEMP)
 
 
 @dataclass(frozen=True)
@@ -127,3 +132,39 @@ def merge(
                         progress(done, total)
             written[str(p)] = len(chosen)
     return MergeResult(out, written, {str(p): s for p, _, s in plan})
+
+
+def merge_new(
+    inputs: Sequence[PathLike],
+    output: PathLike,
+    keep: Callable[[EpisodeInfo], bool] | None = None,
+    rgb: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+) -> MergeResult:
+    """`merge` into `output`, a file that must not exist yet (FileExistsError), so that it
+    appears only once every episode is copied and the whole file validates, frames and
+    digests included: the episodes go to a temporary file beside it, renamed at the end.
+    `output` is refused first as any output is (`datasets.preflight.output_problem`), and
+    its lock is held throughout, so no other writer can create it meanwhile."""
+    out = Path(output)
+    problem = output_problem(out)  # a link, a folder, a FIFO, a read-only file...
+    if problem is not None:
+        raise ValueError(f"{out}: {problem}")
+    if out.exists():
+        raise FileExistsError(f"{out}: already exists; merge writes a new file")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_path(out, MERGE_TEMP)
+    lock = WriterLock(out)  # FileBusyError while another process writes it
+    try:
+        if out.exists():  # created between the look above and the lock
+            raise FileExistsError(f"{out}: already exists; merge writes a new file")
+        remove_stale(out.parent, temp_prefix(out, MERGE_TEMP))  # what killed merges left
+        result = merge(inputs, tmp, keep, rgb, progress)
+        report = validate(tmp, frames=True)
+        if not report.ok:
+            raise ValueError(f"{out}: the merged file would not be valid ({report.errors[0]})")
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+        lock.close()
+    return dataclasses.replace(result, output=out)

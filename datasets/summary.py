@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from datasets.format import FORMAT_VERSION
 from datasets.reader import DemoFile, EpisodeInfo
 from datasets.text import escape_controls
 from datasets.validate import Report
@@ -181,8 +182,8 @@ def digest_line(summary: dict[str, Any], quick: bool) -> str:
         )
     return (
         f"Digests: none (format version {summary['format_version']}): damage to the chunk "
-        "index (which rows a chunk holds) cannot be detected; merge into a new file for "
-        "version 3"
+        "index (which rows a chunk holds) cannot be detected; `dqfd merge FILE --out NEW` "
+        f"copies it into a new file of version {FORMAT_VERSION}, which has them"
     )
 
 

@@ -96,12 +96,6 @@ def interacts(runs: list[Run]) -> bool:
     return any(r.done["steps"] > 0 for r in runs)
 
 
-def mean_curve(runs: list[Run], grid: np.ndarray) -> np.ndarray:
-    c = np.array([curve(r, grid) for r in runs])
-    with np.errstate(all="ignore"):
-        return np.nanmean(c, axis=0) if len(c) else np.full(len(grid), np.nan)
-
-
 def catch_up(base: np.ndarray, other: np.ndarray, grid: np.ndarray) -> int | str:
     """First grid step, after `base` has led, where `other`'s mean curve reaches `base`'s.
 

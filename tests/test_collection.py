@@ -146,3 +146,85 @@ def test_merge_refuses_invalid_input_and_output_as_input(
     assert digest(files[0]) == before
     with pytest.raises(ValueError, match="at least one"):
         merge([], out)
+
+
+# --- dqfd merge ------------------------------------------------------------------------------
+def merge_cli(*args: str):
+    from click.testing import CliRunner
+
+    from cli import main
+
+    result = CliRunner().invoke(main, ["merge", *args])
+    assert "Traceback" not in result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
+    return result
+
+
+def error_line(result) -> str:
+    lines = [line for line in result.output.splitlines() if line.startswith("Error:")]
+    assert len(lines) == 1, result.output
+    return lines[0]
+
+
+def test_merge_command_round_trip(files: tuple[Path, Path], tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from cli import main
+
+    before = [digest(p) for p in files]
+    out = tmp_path / "new" / "merged.h5"
+    result = merge_cli(str(files[0]), str(files[1]), "--out", str(out))
+    assert result.exit_code == 0, result.output
+    assert f"{out}: merged 5 episodes of 2 files" in result.output
+    assert [digest(p) for p in files] == before  # inputs untouched
+    inspected = CliRunner().invoke(main, ["inspect", str(out)])
+    assert inspected.exit_code == 0, inspected.output
+    with DemoFile(out) as demos:
+        assert len(demos) == 5
+        for i, ep in enumerate(eps_a() + eps_b()):  # both inputs' episodes, in order
+            got = demos.load(i, rgb=True)
+            assert_same_episode(got, ep)
+            assert np.array_equal(got.actions, ep.actions)
+            assert np.array_equal(got.rewards, ep.rewards)
+            assert np.array_equal(got.observations, ep.observations)
+    assert validate(out, frames=True).ok
+    assert sorted(p.name for p in out.parent.iterdir()) == ["merged.h5"]  # no temporary, no lock
+
+
+def test_merge_command_refuses_bad_input_in_one_line(
+    files: tuple[Path, Path], tmp_path: Path
+) -> None:
+    before = [digest(p) for p in files]
+    out = tmp_path / "merged.h5"
+    missing = tmp_path / "missing.h5"
+    result = merge_cli(str(files[0]), str(missing), "--out", str(out))
+    assert result.exit_code != 0 and f"{missing}: no such demo file" in error_line(result)
+    pong = EnvSettings(game="pong")
+    other = write_synthetic(tmp_path / "pong.h5", [synthetic_episode(5)], pong)
+    result = merge_cli(str(files[0]), str(other), "--out", str(out))
+    assert result.exit_code != 0 and "settings differ" in error_line(result)
+    assert "(game: 'breakout' != 'pong')" in error_line(result)
+    assert not out.exists() and [digest(p) for p in files] == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.h5", "b.h5", "pong.h5"]
+    # an existing --out is refused and left as it is, even a demo file of the same settings
+    existing = digest(files[1])
+    result = merge_cli(str(files[0]), "--out", str(files[1]))
+    assert result.exit_code != 0 and "already exists" in error_line(result)
+    assert digest(files[1]) == existing
+    result = merge_cli(str(files[0]), "--out", str(tmp_path))  # a folder
+    assert result.exit_code != 0 and "is a folder" in error_line(result)
+
+
+def test_merge_new_refuses_an_existing_output(files: tuple[Path, Path], tmp_path: Path) -> None:
+    from datasets.collection import merge_new
+
+    before = digest(files[1])
+    with pytest.raises(FileExistsError, match="already exists"):
+        merge_new([files[0]], files[1])
+    assert digest(files[1]) == before
+    result = merge_new([files[1], files[0]], tmp_path / "ba.h5", EpisodeFilter(min_score=6))
+    assert result.output == tmp_path / "ba.h5" and result.written == {
+        str(files[1]): 1, str(files[0]): 2
+    }
+    with DemoFile(result.output) as demos:
+        assert [e.score for e in demos.episodes] == [16.0, 6.0, 20.0]

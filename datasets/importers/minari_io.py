@@ -46,7 +46,6 @@ from datasets.validate import validate
 SOURCE = "import:minari"
 ENTRY_POINT = "datasets.importers.minari_io:make_minari_env"
 STAGING = ".dqfd-export-"  # an export is built in <root>/.dqfd-export-<pid>-<random>/
-EPISODE_KEYS = ("source", "end_reason", "seed", "start_time", "duration_s", "speed", "meta")
 
 
 def _minari() -> Any:
