@@ -270,7 +270,7 @@ def test_cli_precision_flag_alias_header_and_resume_refusal(tmp_path):
     assert res.exit_code == 0, res.output
 
     auto = tmp_path / "auto"
-    res = runner.invoke(main, [*args[:4], str(auto), *args[5:]])
+    res = runner.invoke(main, [*args[:5], str(auto), *args[6:]])
     assert res.exit_code == 0, res.output
     chosen, why = resolve_precision("auto", CPU, frames=False)
     assert f"precision: {chosen} (auto: " in res.output  # the header; `why` may wrap
