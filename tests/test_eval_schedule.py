@@ -109,9 +109,11 @@ def test_dqfd_eval_plays_with_the_runs_eval_eps_unless_told(demos, tmp_path):
     assert evaluate(tmp_path / "r", episodes=1).eps == 1.0
     assert evaluate(tmp_path / "r", episodes=1, eps=0.0).eps == 0.0
     r = CliRunner().invoke(main, ["eval", str(tmp_path / "r"), "--episodes", "1"])
-    assert r.exit_code == 0 and r.output.strip().endswith("(eps 1)"), r.output
+    summary = [line for line in r.output.splitlines() if " episodes, mean " in line]
+    assert r.exit_code == 0 and summary[0].endswith("(eps 1)"), r.output  # then the verdict
     r = CliRunner().invoke(main, ["eval", str(tmp_path / "r"), "--episodes", "1", "--eps", "0"])
-    assert r.exit_code == 0 and r.output.strip().endswith("(eps 0)"), r.output
+    summary = [line for line in r.output.splitlines() if " episodes, mean " in line]
+    assert r.exit_code == 0 and summary[0].endswith("(eps 0)"), r.output
 
 
 def test_gamma_zero_is_refused_where_the_config_is_made():
