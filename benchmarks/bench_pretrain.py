@@ -102,12 +102,15 @@ def pretrain_curve(
     import torch
 
     from dqfd.config import preset
+    from dqfd.precision import resolve_precision
     from dqfd.runlog import ProgressDisplay, RunDir
     from dqfd.train import Trainer
 
     name, over = parse_variant(variant)
     cfg = preset(name, **{**base, **over, "pretrain_updates": updates, "seed": seed,
                           "log_every": 10**9, "checkpoint_every": 0})  # fmt: skip
+    frames = settings.kind == "atari"  # auto decided here, as `train` decides it
+    cfg = cfg.replace(precision=resolve_precision(cfg.precision, torch.device("cpu"), frames)[0])
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(cfg, RunDir(tmp), settings, pieces, torch.device("cpu"),
                           ProgressDisplay(False))  # fmt: skip
