@@ -127,12 +127,13 @@ def pretrain_curve(
         return curve
 
 
-def rule_stop(c: Curve) -> tuple[int, float] | None:
+def rule_stop(c: Curve, majority: float) -> tuple[int, float] | None:
     """Where the `--hours` plan's rule (`dqfd/plan.py`, no cap) would end pre-training on
-    this curve, and the agreement there; None if not within it."""
+    this curve (`majority`: the commonest held-out action's share), and the agreement there;
+    None if not within it."""
     from dqfd.plan import Plan
 
-    plan = Plan(budget_s=1.0, cap=10**9)
+    plan = Plan(budget_s=1.0, cap=10**9, majority=majority)
     for u, a in zip(c.updates, c.agreement, strict=True):
         plan.agreement.append([u, a])
         if plan.should_stop(u):
@@ -148,7 +149,7 @@ def table(curves: list[Curve], majority: float, updates: int) -> str:
     for c in curves:
         cells = [str(c.first(lv)) if c.first(lv) is not None else f"> {updates}" for lv in LEVELS]
         per100 = 100 * c.seconds / max(1, c.updates[-1])
-        stop = rule_stop(c)
+        stop = rule_stop(c, majority)
         at = "not within the curve" if stop is None else f"{stop[0]} ({stop[1]:.3f})"
         lines.append(f"| {c.variant} | " + " | ".join(cells)
                      + f" | {c.agreement[-1]:.3f} | {at} | {per100:.1f} |")  # fmt: skip

@@ -13,7 +13,9 @@ The rule (every figure it uses is written into the plan, so it can be checked af
    action on them is compared with the demonstrator's. Pre-training ends at the first check at
    or after `MIN_PRETRAIN` updates where the best agreement (a new best must beat the old by
    `MIN_GAIN`) is as old as it was when it was reached, and at least `PATIENCE` updates old:
-   u - u_best >= max(PATIENCE, u_best). It ends at the cap in any case: the updates that
+   u - u_best >= max(PATIENCE, u_best), once the best beats the share of the held-out states
+   that playing the commonest action would get (by `MIN_GAIN`: the supervised loss's plateau
+   is that action). It ends at the cap in any case: the updates that
    `PRETRAIN_SHARE` of the budget buys at the calibrated speed (at most the paper's 750,000).
 3. **Interact for the rest.** When pre-training ends, the network is evaluated (when the run
    evaluates at all), which prices the games still due, and the interaction steps are what is
@@ -60,6 +62,7 @@ class Plan:
     eval_game_steps: int = 0  # steps an evaluation game is priced at
     final_eval: bool = False  # the run ends with an evaluation (a schedule, or the verdict)
     holdout_states: int = 0
+    majority: float = 0.0  # share of the held-out states whose action is the commonest one
     cap: int = 0  # pre-training updates at most
     check_every: int = 100
     agreement: list[list[float]] = field(default_factory=list)  # [update, agreement] checks
@@ -105,7 +108,9 @@ class Plan:
             return True
         if update < min(MIN_PRETRAIN, self.cap) or not self.agreement:
             return False
-        u_best, _ = self.best()
+        u_best, a_best = self.best()
+        if a_best < self.majority + MIN_GAIN:  # still on the plateau of the commonest action
+            return False
         return update - u_best >= max(PATIENCE, u_best)
 
     def step_cost(self) -> float:

@@ -812,7 +812,9 @@ def start_plan(
     evaluation games; `used_s` were spent before it), say it and write it to config.json."""
     cfg = trainer.cfg
     trainer.clock = Clock(used_s)
-    plan = Plan(budget_s=hours * 3600.0, holdout_states=len(trainer.holdout[1]),
+    actions = trainer.holdout[1]
+    plan = Plan(budget_s=hours * 3600.0, holdout_states=len(actions),
+                majority=float(np.bincount(actions).max() / len(actions)),
                 final_eval=bool(cfg.eval_every or verdict))  # fmt: skip
     trainer.plan = plan
     plan.agreement.append([trainer.updates, agreement(trainer.agent, *trainer.holdout)])

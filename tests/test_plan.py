@@ -67,9 +67,18 @@ def test_a_late_best_doubles_the_wait_and_small_gains_do_not_count():
     assert plan_with(tiny[:2]).best() == (0, 0.5)
 
 
-def test_a_flat_curve_stops_at_the_minimum_and_the_cap_stops_any():
+def test_a_flat_curve_stops_at_the_minimum_unless_it_is_the_commonest_actions_plateau():
     flat = [(u, 0.6) for u in range(0, 10_001, 100)]
-    assert first_stop(Plan(budget_s=1.0, cap=100_000), flat) == MIN_PRETRAIN
+    assert first_stop(Plan(budget_s=1.0, cap=100_000, majority=0.5), flat) == MIN_PRETRAIN
+    # 0.6 is what always playing the commonest action gets: nothing learned yet, on to the cap
+    assert first_stop(Plan(budget_s=1.0, cap=5000, majority=0.6), flat) == 5000
+    # pong-human's curve (bench_pretrain, 2026-12-24): 0.742 (the commonest action) to update
+    # 1,500, then a slow climb; the rule goes on while the climb goes on
+    pong = [(u, 0.742) for u in range(0, 1501, 100)] + [(1800, 0.748), (2200, 0.753),
+                                                          (2700, 0.758), (3100, 0.763)]  # fmt: skip
+    plan = Plan(budget_s=1.0, cap=100_000, majority=0.742)
+    assert first_stop(plan, [*pong, (6000, 0.763), (6200, 0.76)]) == 6200  # 3,100 + 3,100
+    assert plan.best() == (3100, 0.763)
     rising = [(u, u / 20_000) for u in range(0, 10_001, 100)]
     assert first_stop(Plan(budget_s=1.0, cap=700), rising) == 700  # the cap, below the minimum
 
