@@ -874,6 +874,8 @@ def train(
         _warn_versions(demos if cfg.use_demos else None)
         result = run_training(cfg, out, demos, device=dev, preset=name, progress=not quiet,
                               hours=budget, verdict=verdict)  # fmt: skip
+    if result.verdict is not None:
+        click.echo(result.verdict)
     n = len(result.returns)
     tail = f", mean return {sum(result.returns) / n:.1f} over {n} episodes" if n else ""
     state = "interrupted" if result.interrupted else "done"

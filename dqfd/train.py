@@ -89,6 +89,7 @@ class TrainResult:
     episodes: int
     interrupted: bool
     returns: list[float]  # game points of every finished training episode, in order
+    verdict: str | None = None  # the verdict against the demonstrator, when one was made
 
 
 def episode_seed(seed: int, k: int) -> int:
@@ -635,16 +636,17 @@ def _run(
         trainer.run.plot(title, band)
     finally:  # the run directory's lock is released however the run ends
         trainer.run.close()
+    text = None  # the verdict, for the caller to print (also under --quiet)
     if verdict and trainer.demo_scores and not interrupted:
         games = [r for r in trainer.run.read_evals() if int(r["position"]) == trainer.position]
         lengths = [int(r["length"]) for r in games]
         v = Verdict(trainer.demo_scores, [float(r["return"]) for r in games],
                     cut_games(lengths, trainer.cfg.eval_max_steps))  # fmt: skip
-        trainer.progress.print(v.text(f"at the end (update {trainer.updates}, step "
-                                      f"{trainer.steps})", best=trainer.best_eval))  # fmt: skip
+        text = v.text(f"at the end (update {trainer.updates}, step {trainer.steps})",
+                      best=trainer.best_eval)  # fmt: skip
         if trainer.plan is not None:
             used, budget = trainer.clock.used(), trainer.plan.budget_s
-            trainer.progress.print(f"plan: {fmt_hours(used)} used of {fmt_hours(budget)}")
+            text += f"\nplan: {fmt_hours(used)} used of {fmt_hours(budget)}"
     if interrupted:
         trainer.progress.print(
             f"interrupted: checkpoint written; continue with --resume {trainer.run.path}"
@@ -656,6 +658,7 @@ def _run(
         trainer.episodes,
         interrupted,
         list(trainer.returns),
+        text,
     )
 
 

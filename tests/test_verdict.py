@@ -72,9 +72,10 @@ def test_demo_scores_are_the_files_and_another_game_is_refused(tmp_path):
 
 @pytest.fixture(scope="module")
 def verdict_run(tmp_path_factory) -> tuple[Path, str]:
-    """A run on the sample demos through the CLI, its end evaluation cut at 30 steps."""
+    """A run on the sample demos through the CLI (quiet: the verdict is printed all the same),
+    its end evaluation cut at 30 steps."""
     out = tmp_path_factory.mktemp("verdict") / "run"
-    r = CliRunner().invoke(main, ["train", "--demos", str(SAMPLE), "--out", str(out),
+    r = CliRunner().invoke(main, ["train", "--demos", str(SAMPLE), "--out", str(out), "--quiet",
                                   "--pretrain-updates", "20", "--steps", "0", "--eval-games", "2",
                                   "--eval-max-steps", "30", "--batch-size", "8"])  # fmt: skip
     assert r.exit_code == 0, r.output
