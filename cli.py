@@ -101,8 +101,14 @@ def interrupt_exits(
         @functools.wraps(fn)
         def wrapper(*args: Any, **kwargs: Any) -> Any:
             try:
-                with _sigterm_interrupts() if sigterm else contextlib.nullcontext():
-                    return fn(*args, **kwargs)
+                try:
+                    with _sigterm_interrupts() if sigterm else contextlib.nullcontext():
+                        return fn(*args, **kwargs)
+                except SystemError as e:  # raised in an h5py callback, it comes wrapped
+                    cause = e.__cause__ or e.__context__
+                    if not isinstance(cause, KeyboardInterrupt):
+                        raise
+                    raise cause from None
             except KeyboardInterrupt as e:
                 term = isinstance(e, Terminated)
                 click.echo(f"{'terminated' if term else 'interrupted'}: {saved(kwargs)}", err=True)

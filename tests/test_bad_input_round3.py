@@ -387,6 +387,25 @@ class TestSignals:
         assert code == 0, err  # the rerun imports, and clears what the killed one left
         assert not [n for n in listing(tmp_path) if ".importing-" in n]
 
+    def test_ctrl_c_inside_an_h5py_callback_is_a_ctrl_c(self) -> None:
+        # h5py wraps a KeyboardInterrupt raised in its attribute callbacks in a SystemError;
+        # the signal landing there (measured once in 3 CI runs) must read as Ctrl-C all the same
+        import click
+
+        from cli import interrupt_exits
+
+        @click.command()
+        @interrupt_exits(lambda kw: "nothing was written")
+        def wrapped() -> None:
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt as e:
+                raise SystemError("returned a result with an exception set") from e
+
+        result = CliRunner().invoke(wrapped, [])
+        assert result.exit_code == 130 and "Traceback" not in result.output
+        assert result.output.strip().splitlines() == ["interrupted: nothing was written"]
+
     @pytest.mark.parametrize("sig", list(SIGNALS))
     def test_export_minari(self, sig: str, tmp_path: Path) -> None:
         eps = [synthetic_episode(300, seed=s) for s in range(12)]
