@@ -70,10 +70,22 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where the command is (as Ctrl-C is), so that its clean-up runs."""
 
 
+_PENDING: list[BaseException] = []  # a signal's exception, kept until it has been raised
+
+
+def raise_pending() -> None:
+    """Raise the Ctrl-C or SIGTERM received inside `_sigterm_interrupts` again: called at safe
+    points (a command's per-episode progress), since an exception raised while Python runs a
+    weakref or h5py callback is swallowed there."""
+    if _PENDING:
+        raise _PENDING[0]
+
+
 @contextlib.contextmanager
 def _sigterm_interrupts() -> Iterator[None]:
-    """While inside, SIGTERM raises Terminated in the main thread instead of ending the
-    process at once (which would leave a temporary output behind)."""
+    """While inside, SIGTERM raises Terminated (and Ctrl-C KeyboardInterrupt) in the main
+    thread instead of ending the process at once (which would leave a temporary output
+    behind); `raise_pending` raises it again where it may have been swallowed."""
     import signal
     import threading
 
@@ -81,14 +93,18 @@ def _sigterm_interrupts() -> Iterator[None]:
         yield
         return
 
-    def raise_terminated(signum: int, frame: Any) -> None:
-        raise Terminated
+    def raise_signal(signum: int, frame: Any) -> None:
+        e = Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+        _PENDING.append(e)
+        raise e
 
-    previous = signal.signal(signal.SIGTERM, raise_terminated)
+    previous = {n: signal.signal(n, raise_signal) for n in (signal.SIGTERM, signal.SIGINT)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for n, handler in previous.items():
+            signal.signal(n, handler)
+        _PENDING.clear()
 
 
 def interrupt_exits(
@@ -1066,6 +1082,7 @@ def merge(inputs: tuple[str, ...], out: str) -> None:
         raise click.ClickException(f"--out {_shown(out)}: already exists; merge writes a new file")
 
     def progress(done: int, total: int) -> None:
+        raise_pending()
         click.echo(f"  episode {done}/{total}", err=True)
 
     result = merge_new(inputs, out, progress=progress)
@@ -1202,6 +1219,7 @@ def export_minari_dataset(
     from datasets.importers.minari_io import export_minari
 
     def progress(index: int, steps: int) -> None:
+        raise_pending()
         click.echo(f"  episode {index}: {steps} steps", err=True)
 
     target = export_minari(
