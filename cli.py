@@ -76,7 +76,8 @@ _PENDING: list[BaseException] = []  # a signal's exception, kept until it has be
 def raise_pending() -> None:
     """Raise the Ctrl-C or SIGTERM received inside `_sigterm_interrupts` again: called at safe
     points (a command's per-episode progress), since an exception raised while Python runs a
-    weakref or h5py callback is swallowed there."""
+    weakref or h5py callback is swallowed there (and not printed: `_sigterm_interrupts` hides
+    a swallowed one, which this raises)."""
     if _PENDING:
         raise _PENDING[0]
 
@@ -87,6 +88,7 @@ def _sigterm_interrupts() -> Iterator[None]:
     thread instead of ending the process at once (which would leave a temporary output
     behind); `raise_pending` raises it again where it may have been swallowed."""
     import signal
+    import sys
     import threading
 
     if threading.current_thread() is not threading.main_thread():
@@ -98,12 +100,18 @@ def _sigterm_interrupts() -> Iterator[None]:
         _PENDING.append(e)
         raise e
 
+    def quiet_swallowed(unraisable: Any) -> None:  # raised again by raise_pending
+        if not (_PENDING and isinstance(unraisable.exc_value, KeyboardInterrupt)):
+            previous_hook(unraisable)
+
     previous = {n: signal.signal(n, raise_signal) for n in (signal.SIGTERM, signal.SIGINT)}
+    previous_hook, sys.unraisablehook = sys.unraisablehook, quiet_swallowed
     try:
         yield
     finally:
         for n, handler in previous.items():
             signal.signal(n, handler)
+        sys.unraisablehook = previous_hook
         _PENDING.clear()
 
 

@@ -406,6 +406,26 @@ class TestSignals:
         assert result.exit_code == 130 and "Traceback" not in result.output
         assert result.output.strip().splitlines() == ["interrupted: nothing was written"]
 
+    def test_a_swallowed_signal_is_raised_again_and_not_printed(self, capsys) -> None:
+        # a signal whose exception Python swallows (raised in a weakref callback) is kept:
+        # raise_pending raises it at the next episode, and the swallowing prints nothing
+        import signal
+        import types
+
+        from cli import _sigterm_interrupts, raise_pending
+
+        with _sigterm_interrupts():
+            raise_pending()  # nothing received: nothing raised
+            with pytest.raises(KeyboardInterrupt):
+                signal.raise_signal(signal.SIGINT)
+            swallowed = types.SimpleNamespace(exc_value=KeyboardInterrupt(), exc_type=None,
+                                              exc_traceback=None, err_msg=None, object=None)
+            sys.unraisablehook(swallowed)  # what Python calls with the swallowed exception
+            with pytest.raises(KeyboardInterrupt):
+                raise_pending()
+        raise_pending()  # cleared on leaving
+        assert capsys.readouterr().err == ""
+
     @pytest.mark.parametrize("sig", list(SIGNALS))
     def test_export_minari(self, sig: str, tmp_path: Path) -> None:
         eps = [synthetic_episode(300, seed=s) for s in range(12)]
