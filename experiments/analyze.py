@@ -146,17 +146,21 @@ def analyze(tb: Testbed, root: Path = RUNS, results: Path = RESULTS) -> str:
         return _analyze(tb, root, results)
 
 
-def _analyze(tb: Testbed, root: Path, results: Path) -> str:
-    import matplotlib
+@dataclass
+class Budget:
+    """What the runs of a testbed had and are drawn against: steps, pre-training, the grid."""
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    steps: int  # environment steps of the longest run (a --scale sweep: fewer than planned)
+    first: int  # the "first N steps" window of the table, scaled as the steps were
+    pre: int  # pre-training updates of the presets that pre-train
+    grid: np.ndarray  # the step grid the curves are drawn on
+    random: float  # the random policy's mean return
+    demo_mean: float  # the demonstrations' mean score
+    demo_n: int  # and their number
 
-    runs = load_runs(root, tb)
-    runs = {p: rs for p, rs in runs.items() if rs}
-    if not runs:
-        raise ValueError(f"{root / tb.name}: no finished runs of testbed {tb.name}")
-    # the budget the runs had (a sweep made with --scale has smaller ones than the config)
+
+def budget(tb: Testbed, runs: dict[str, list[Run]], root: Path) -> Budget:
+    """The budget the runs had (a sweep made with --scale has smaller ones than the config)."""
     steps = max(r.done["steps"] for rs in runs.values() for r in rs)
     planned = int(tb.overrides.get("steps", steps)) or steps
     first = max(1, round(tb.first_steps * steps / planned)) if planned else tb.first_steps
@@ -164,9 +168,39 @@ def _analyze(tb: Testbed, root: Path, results: Path) -> str:
     grid = np.linspace(0, steps, GRID + 1).astype(np.int64)[1:]
     random = json.loads((root / tb.name / "random.json").read_text())["mean"]
     demo_mean, demo_n = demo_score(tb)
-    results.mkdir(parents=True, exist_ok=True)
+    return Budget(steps, first, pre, grid, random, demo_mean, demo_n)
 
-    # --- learning curves -------------------------------------------------------------------
+
+def _analyze(tb: Testbed, root: Path, results: Path) -> str:
+    runs = load_runs(root, tb)
+    runs = {p: rs for p, rs in runs.items() if rs}
+    if not runs:
+        raise ValueError(f"{root / tb.name}: no finished runs of testbed {tb.name}")
+    b = budget(tb, runs, root)
+    results.mkdir(parents=True, exist_ok=True)
+    curves = plot_curves(tb, runs, b, results / f"{tb.name}_curves.png")
+    ratio_rows = plot_upsample(tb, runs, b, results / f"{tb.name}_upsample.png")
+    text = tables(tb, runs, b, curves, ratio_rows, root)
+    (results / f"{tb.name}.md").write_text(text)
+    return text
+
+
+def _pyplot() -> Any:
+    """matplotlib's pyplot on the Agg backend (no window)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_curves(
+    tb: Testbed, runs: dict[str, list[Run]], b: Budget, out: Path
+) -> dict[str, np.ndarray]:
+    """Draw the learning curves into `out`; return each interacting preset's mean curve."""
+    plt = _pyplot()
+    grid = b.grid
     fig, ax = plt.subplots(figsize=(10, 4.8))
     levels: list[float] = []  # what the y range must show: means and reference lines
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -195,9 +229,10 @@ def _analyze(tb: Testbed, root: Path, results: Path) -> str:
         levels += [float(np.nanmin(m)), float(np.nanmax(m))] if np.isfinite(m).any() else []
         ax.plot(grid, m, color=color, lw=1.6, label=label)
         ax.fill_between(grid, m - h, m + h, color=color, alpha=0.15, lw=0)
-    ax.axhline(demo_mean, color="black", ls=":", lw=1, label=f"demonstrator ({demo_n} episodes)")
+    demo_mean, random = b.demo_mean, b.random
+    ax.axhline(demo_mean, color="black", ls=":", lw=1, label=f"demonstrator ({b.demo_n} episodes)")
     ax.axhline(random, color="grey", ls="-.", lw=1, label="random policy")
-    ax.set(xlabel=f"environment steps (after {pre} pre-training updates for DQfD-style presets)",
+    ax.set(xlabel=f"environment steps (after {b.pre} pre-training updates for DQfD-style presets)",
            ylabel=f"training episode return (mean of last {SMOOTH})",
            title=f"{tb.title}: mean and 95% CI over seeds")  # fmt: skip
     lo, hi = min(levels + [demo_mean, random]), max(levels + [demo_mean, random])
@@ -205,12 +240,21 @@ def _analyze(tb: Testbed, root: Path, results: Path) -> str:
     ax.set_ylim(lo - pad, hi + pad)  # bands of few seeds are wide; the means set the range
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
-    fig.savefig(results / f"{tb.name}_curves.png", dpi=72)
+    fig.savefig(out, dpi=72)
     plt.close(fig)
+    return curves
 
-    # --- up-sample ratio -------------------------------------------------------------------
+
+RatioRow = tuple[str, int, list[int], list[tuple[float, float]]]  # preset, seeds, steps, CIs
+
+
+def plot_upsample(tb: Testbed, runs: dict[str, list[Run]], b: Budget, out: Path) -> list[RatioRow]:
+    """Draw the demo up-sample ratio into `out`; return its table rows (at three steps)."""
+    plt = _pyplot()
+    grid, steps = b.grid, b.steps
     fig, ax = plt.subplots(figsize=(10, 3.6))
-    ratio_rows = []
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    ratio_rows: list[RatioRow] = []
     for i, (p, rs) in enumerate(runs.items()):
         with_ratio = [r for r in rs if len(r.ratio)]
         if not with_ratio or not interacts(rs) or not rs[0].done.get("steps"):
@@ -228,49 +272,29 @@ def _analyze(tb: Testbed, root: Path, results: Path) -> str:
     if ratio_rows:
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
-    fig.savefig(results / f"{tb.name}_upsample.png", dpi=72)
+    fig.savefig(out, dpi=72)
     plt.close(fig)
+    return ratio_rows
 
-    # --- tables ----------------------------------------------------------------------------
-    last0 = int(steps * (1 - LAST_FRACTION))
-    base = curves.get("dqfd")
-    n_runs = sum(len(rs) for rs in runs.values())
-    train_s = sum(r.done["train_seconds"] for rs in runs.values() for r in rs)
-    shared = {k: v for k, v in tb.overrides.items() if k not in ("pretrain_updates", "steps")}
+
+def tables(
+    tb: Testbed,
+    runs: dict[str, list[Run]],
+    b: Budget,
+    curves: dict[str, np.ndarray],
+    ratio_rows: list[RatioRow],
+    root: Path,
+) -> str:
+    """The testbed's markdown: the setup, the returns table, the up-sample table, the figures."""
+    steps, first = b.steps, b.first
     lines = [
-        f"### {tb.title}",
-        "",
-        f"Budget per run: {pre} pre-training updates (presets that pre-train), {steps} "
-        f"environment steps with one update each; other settings shared by every preset: "
-        f"`{json.dumps(shared)}` (the rest are the paper's defaults). "
-        f"Demonstrations: {demo_n} episodes of {_policy(tb)} "
-        f"(mean score {demo_mean:.1f}); random policy: {random:.1f}. "
-        f"Mean ± 95% t-interval over seeds.",
-        "",
-        f"Machine: {_machine(root / tb.name)}; {n_runs} runs, {train_s / 60:.0f} min of training "
-        f"in all ({train_s / n_runs:.0f} s per run, one torch thread, two runs at a time, "
-        f"on cores shared with other work). Command: `python -m experiments.run {tb.name}` "
-        f"then `python -m experiments.analyze {tb.name}`.",
-        "",
+        *_setup_lines(tb, runs, b, root),
         f"| preset | seeds | return, first {first} steps | return, last {100 * LAST_FRACTION:.0f}% "
-        f"(steps {last0}-{steps}) | final eval ({tb.eval_episodes} ep., eps 0.001) | "
-        f"training episodes | step it catches up with DQfD |",
+        f"(steps {int(steps * (1 - LAST_FRACTION))}-{steps}) | final eval ({tb.eval_episodes} "
+        f"ep., eps 0.001) | training episodes | step it catches up with DQfD |",
         "|---|---:|---:|---:|---:|---:|---:|",
+        *_return_rows(runs, b, curves),
     ]
-    for p, rs in runs.items():
-        if interacts(rs):
-            f_ = fmt_ci(*mean_ci([window_mean(r, 0, first) for r in rs]))
-            l_ = fmt_ci(*mean_ci([window_mean(r, last0, steps) for r in rs]))
-            neps = f"{np.mean([r.done['episodes'] for r in rs]):.0f}"
-            if p == "dqfd" or base is None:
-                cu = "—"
-            else:
-                cu = str(catch_up(base, curves[p], grid))
-        else:
-            f_ = l_ = "no interaction"
-            neps, cu = "0", "—"
-        ev = fmt_ci(*mean_ci([r.done["eval_mean"] for r in rs]))
-        lines.append(f"| {p} | {len(rs)} | {f_} | {l_} | {ev} | {neps} | {cu} |")
     if ratio_rows:
         at = ratio_rows[0][2]
         lines += [
@@ -288,9 +312,52 @@ def _analyze(tb: Testbed, root: Path, results: Path) -> str:
         f"![{tb.title} demo up-sample ratio]({tb.name}_upsample.png)",
         "",
     ]
-    text = "\n".join(lines)
-    (results / f"{tb.name}.md").write_text(text)
-    return text
+    return "\n".join(lines)
+
+
+def _setup_lines(tb: Testbed, runs: dict[str, list[Run]], b: Budget, root: Path) -> list[str]:
+    """The table's heading and its two paragraphs: the budget and demonstrations, the machine."""
+    n_runs = sum(len(rs) for rs in runs.values())
+    train_s = sum(r.done["train_seconds"] for rs in runs.values() for r in rs)
+    shared = {k: v for k, v in tb.overrides.items() if k not in ("pretrain_updates", "steps")}
+    return [
+        f"### {tb.title}",
+        "",
+        f"Budget per run: {b.pre} pre-training updates (presets that pre-train), {b.steps} "
+        f"environment steps with one update each; other settings shared by every preset: "
+        f"`{json.dumps(shared)}` (the rest are the paper's defaults). "
+        f"Demonstrations: {b.demo_n} episodes of {_policy(tb)} "
+        f"(mean score {b.demo_mean:.1f}); random policy: {b.random:.1f}. "
+        f"Mean ± 95% t-interval over seeds.",
+        "",
+        f"Machine: {_machine(root / tb.name)}; {n_runs} runs, {train_s / 60:.0f} min of training "
+        f"in all ({train_s / n_runs:.0f} s per run, one torch thread, two runs at a time, "
+        f"on cores shared with other work). Command: `python -m experiments.run {tb.name}` "
+        f"then `python -m experiments.analyze {tb.name}`.",
+        "",
+    ]
+
+
+def _return_rows(runs: dict[str, list[Run]], b: Budget, curves: dict[str, np.ndarray]) -> list[str]:
+    """One table row a preset: returns early and late, final eval, episodes, catch-up step."""
+    steps, last0 = b.steps, int(b.steps * (1 - LAST_FRACTION))
+    base = curves.get("dqfd")
+    rows = []
+    for p, rs in runs.items():
+        if interacts(rs):
+            f_ = fmt_ci(*mean_ci([window_mean(r, 0, b.first) for r in rs]))
+            l_ = fmt_ci(*mean_ci([window_mean(r, last0, steps) for r in rs]))
+            neps = f"{np.mean([r.done['episodes'] for r in rs]):.0f}"
+            if p == "dqfd" or base is None:
+                cu = "—"
+            else:
+                cu = str(catch_up(base, curves[p], b.grid))
+        else:
+            f_ = l_ = "no interaction"
+            neps, cu = "0", "—"
+        ev = fmt_ci(*mean_ci([r.done["eval_mean"] for r in rs]))
+        rows.append(f"| {p} | {len(rs)} | {f_} | {l_} | {ev} | {neps} | {cu} |")
+    return rows
 
 
 def write_index(results: Path) -> None:
