@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import json
 import os
-from dataclasses import dataclass
-from functools import lru_cache
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -15,14 +13,19 @@ import numpy as np
 from datasets.digests import DATA_DIGEST, data_digest, mismatch, stored_digest
 from datasets.env import EnvSettings
 from datasets.format import (
+    EPISODE_ATTRS,
+    EPISODE_COLUMNS,
     EPISODE_PREFIX,
     FORMAT,
     READABLE_VERSIONS,
-    STEP_FIELDS,
     Episode,
+    attr_text,
+    episode_datasets,
     has_checksums,
     has_digests,
     has_index,
+    record_fields,
+    record_value,
 )
 from datasets.index import INDEX, IndexRow, attr_differences, read_index
 from datasets.locks import FileBusyError, ReaderLock
@@ -39,7 +42,8 @@ class DemoFileError(Exception):
 
 @dataclass(frozen=True)
 class EpisodeInfo:
-    """An episode's attributes, read without touching its frames."""
+    """An episode's attributes (datasets/format.py's EPISODE_ATTRS), read without touching its
+    frames."""
 
     index: int
     name: str
@@ -54,15 +58,13 @@ class EpisodeInfo:
     settings: EnvSettings
     meta: dict[str, Any]
     has_rgb: bool
-
-
-def _attr_str(value: Any) -> str:
-    return value.decode() if isinstance(value, bytes) else str(value)
+    # values of EPISODE_ATTRS fields this class does not declare, by name (`record_value`)
+    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def _shown(value: Any) -> str:
     """An attribute's value as a message shows it: strings quoted, numbers as they are."""
-    return repr(_attr_str(value)) if isinstance(value, (str, bytes)) else str(value)
+    return repr(attr_text(value)) if isinstance(value, (str, bytes)) else str(value)
 
 
 def read_attrs(obj: h5py.Group | h5py.Dataset) -> tuple[dict[str, Any], dict[str, str]]:
@@ -132,12 +134,6 @@ def read_refusal(datasets: dict[str, h5py.Dataset], where: str) -> str | None:
     need = sum(d.size * d.dtype.itemsize for d in datasets.values())
     problem = memory_problem(need, "reading it")
     return None if problem is None else f"{where}: {problem}"
-
-
-@lru_cache(maxsize=64)
-def _settings(text: str) -> EnvSettings:
-    """Parsed settings, once per distinct text (every episode of a file has the same)."""
-    return EnvSettings.from_json(text)
 
 
 def open_h5(path: str | os.PathLike) -> h5py.File:
@@ -239,8 +235,8 @@ class DemoFile:
                 f"{self.path}: not a dqfd demo file (no 'format' attribute; top-level keys: "
                 f"{keys or 'none'}{looks})"
             )
-        if _attr_str(fmt) != FORMAT:
-            raise DemoFileError(f"{self.path}: format is {_attr_str(fmt)!r}, expected {FORMAT!r}")
+        if attr_text(fmt) != FORMAT:
+            raise DemoFileError(f"{self.path}: format is {attr_text(fmt)!r}, expected {FORMAT!r}")
         version = self.h5.attrs.get("format_version")
         # an integer, stored as one: "2" (a string) and True (a bool) are not versions
         integer = isinstance(version, (int, np.integer)) and not isinstance(version, bool)
@@ -251,10 +247,10 @@ class DemoFile:
                 f"versions {', '.join(map(str, READABLE_VERSIONS))})"
             )
         try:
-            self.settings = EnvSettings.from_json(_attr_str(self.h5.attrs["settings"]))
+            self.settings = EnvSettings.from_json(attr_text(self.h5.attrs["settings"]))
         except (KeyError, ValueError, TypeError) as e:
             raise DemoFileError(f"{self.path}: root attribute 'settings' is invalid: {e}") from e
-        self.attrs = {k: _attr_str(v) for k, v in self.h5.attrs.items()}
+        self.attrs = {k: attr_text(v) for k, v in self.h5.attrs.items()}
 
     def _read_index(self, names: list[str]) -> None:
         """Read the version 4 index in one go; see `rows` and `index_problems`."""
@@ -336,30 +332,18 @@ class DemoFile:
     def _info_from(self, name: str, a: dict[str, Any], has_rgb: bool) -> EpisodeInfo:
         """The EpisodeInfo of an episode's attributes (from its group or its index row)."""
         self._attrs[name] = a
-        missing = [
-            k for k in ("settings", "seed", "source", "end_reason", "length", "score") if k not in a
-        ]
+        missing = [attr.name for attr in EPISODE_ATTRS if attr.required and attr.name not in a]
         if missing:
             raise DemoFileError(f"{self.path}: {name}: missing attributes {', '.join(missing)}")
         try:
-            settings = _settings(_attr_str(a["settings"]))
-            meta = json.loads(_attr_str(a.get("meta", "{}")))
-        except (ValueError, TypeError) as e:
+            values = {attr.name: attr.value_in(a) for attr in EPISODE_ATTRS}
+        except (ValueError, TypeError, OverflowError) as e:
             raise DemoFileError(f"{self.path}: {name}: invalid attribute: {e}") from e
         return EpisodeInfo(
             index=int(name[len(EPISODE_PREFIX) :]),
             name=name,
-            length=int(a["length"]),
-            score=float(a["score"]),
-            seed=int(a["seed"]),
-            source=_attr_str(a["source"]),
-            end_reason=_attr_str(a["end_reason"]),
-            start_time=_attr_str(a.get("start_time", "")),
-            duration_s=float(a.get("duration_s", 0.0)),
-            speed=float(a.get("speed", 1.0)),
-            settings=settings,
-            meta=meta,
             has_rgb=has_rgb,
+            **record_fields(EpisodeInfo, values),
         )
 
     # --- access ----------------------------------------------------------------------------
@@ -412,8 +396,7 @@ class DemoFile:
     def load_bytes(self, i: int, rgb: bool = False) -> int:
         """Bytes that `load(i, rgb)` takes, from the datasets' shapes (nothing is read)."""
         g = self.group(i)
-        names = [*STEP_FIELDS, "observations", *(["rgb"] if rgb else [])]
-        return sum(int(g[n].size) * g[n].dtype.itemsize for n in names if n in g)
+        return sum(int(g[n].size) * g[n].dtype.itemsize for n in episode_datasets(rgb) if n in g)
 
     def load(self, i: int, rgb: bool = False) -> Episode:
         """Read the i-th episode (position in `episodes`) fully into memory; from version 3
@@ -433,7 +416,7 @@ class DemoFile:
             if differ:
                 raise DemoFileError(f"{self.path}: {info.name}: index: the row differs from the "
                                     f"group ({'; '.join(differ)})")  # fmt: skip
-        names = [*STEP_FIELDS, "observations", *(["rgb"] if rgb and "rgb" in g else [])]
+        names = episode_datasets(rgb and "rgb" in g)
         sets = {}
         for name in names:
             try:
@@ -460,22 +443,12 @@ class DemoFile:
                             f"contents differ from the row's digest (crc32 {facts.crc32} in "
                             f"the index, {computed} read)")  # fmt: skip
                     raise DemoFileError(f"{self.path}: {info.name}: {name}: index: {said}")
-        cols, obs, screens = data, data["observations"], data.get("rgb")
+        values = {a.name: record_value(info, a) for a in EPISODE_ATTRS if a.origin == "episode"}
         return Episode(
-            observations=obs,
-            actions=cols["actions"],
-            rewards=cols["rewards"],
-            terminations=cols["terminations"],
-            truncations=cols["truncations"],
-            lives=cols["lives"],
-            seed=info.seed,
-            source=info.source,
-            end_reason=info.end_reason,
-            start_time=info.start_time,
-            duration_s=info.duration_s,
-            speed=info.speed,
-            rgb=screens,
-            meta=info.meta,
+            observations=data["observations"],
+            rgb=data.get("rgb"),
+            **{name: data[name] for name in EPISODE_COLUMNS},
+            **record_fields(Episode, values),
         )
 
     def locate(self, t: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:

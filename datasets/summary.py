@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from datasets.format import FORMAT_VERSION
+from datasets.format import EPISODE_ATTRS, FORMAT_VERSION, record_value
 from datasets.reader import DemoFile, EpisodeInfo
 from datasets.text import escape_controls
 from datasets.validate import Report
@@ -49,20 +49,15 @@ def play_rate(meta: dict[str, Any]) -> dict[str, Any]:
 
 
 def episode_row(info: EpisodeInfo, valid: bool = True) -> dict[str, Any]:
-    """The table row of one episode (with `play_rate`'s keys where the episode has them)."""
+    """The table row of one episode: its attributes (datasets/format.py's EPISODE_ATTRS, under
+    their `shown_as` keys), and `play_rate`'s keys where the episode has them."""
+    attrs = {a.shown_as: record_value(info, a) for a in EPISODE_ATTRS if a.shown_as is not None}
     return {
         "id": info.index,
         "name": info.name,
         "game": info.settings.display_name,
-        "source": info.source,
-        "steps": info.length,
-        "score": _num(info.score),
-        "duration_s": _num(info.duration_s),
-        "end_reason": info.end_reason,
+        **{k: _num(v) if isinstance(v, float) else v for k, v in attrs.items()},
         "valid": bool(valid),
-        "seed": info.seed,
-        "start_time": info.start_time,
-        "speed": _num(info.speed),
         "has_rgb": info.has_rgb,
         **play_rate(info.meta),
     }

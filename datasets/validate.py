@@ -16,12 +16,10 @@ the frames are not read. Other versions ignore it.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections import Counter
 from dataclasses import asdict, dataclass, field
-from datetime import datetime
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -40,13 +38,14 @@ from datasets.digests import (
 from datasets.env import ATARI_ACTIONS, EnvSettings, log_reward, make_env
 from datasets.format import (
     ATARI_OBS_DTYPE,
-    END_REASONS,
+    EPISODE_ATTRS,
     EPISODE_PREFIX,
     RGB_DTYPE,
-    SEED_RANGE,
-    SOURCE_PREFIXES,
     STEP_FIELDS,
     VECTOR_OBS_DTYPE,
+    episode_attr,
+    is_integer,
+    parse_settings,
 )
 from datasets.index import (
     INDEX,
@@ -67,10 +66,6 @@ from datasets.reader import (
 )
 from datasets.text import escape_controls
 
-# Attributes every episode group must carry, and those the writer adds that a reader can do
-# without (a missing one is a warning).
-REQUIRED_ATTRS = ("settings", "seed", "source", "end_reason", "length", "score")
-OPTIONAL_ATTRS = ("start_time", "duration_s", "speed", "meta")
 ROOT_ATTRS = ("created", "created_by", "ale_version", "gymnasium_version")
 ROOT_ATTRS_V2 = (*ROOT_ATTRS, "opencv_version")  # and rom_md5 for Atari games
 TEMP_PREFIX = "_writing_"  # a group the writer had not finished when it was interrupted
@@ -193,46 +188,6 @@ def read_error(e: BaseException) -> str:
     return text
 
 
-def _is_number(value: Any) -> bool:
-    """A real number stored as one: not a bool, a string or an array."""
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
-        value, (bool, np.bool_)
-    )
-
-
-def _is_integer(value: Any) -> bool:
-    """An integer stored as one, or as a finite float with no fraction."""
-    if not _is_number(value):
-        return False
-    return isinstance(value, (int, np.integer)) or (
-        math.isfinite(float(value)) and float(value).is_integer()
-    )
-
-
-def _is_seed(value: Any) -> bool:
-    """An integer (stored as one, or as a float with no fraction) in SEED_RANGE."""
-    return _is_integer(value) and SEED_RANGE[0] <= int(value) <= SEED_RANGE[1]
-
-
-def _is_time(value: Any) -> bool:
-    """An ISO-8601 time, or empty (an import that does not know it)."""
-    if not isinstance(value, str):
-        return False
-    try:
-        return value == "" or bool(datetime.fromisoformat(value))
-    except ValueError:
-        return False
-
-
-def _is_source(src: str) -> bool:
-    """human-keyboard, or a prefix ending in ":" and a name after it."""
-    prefixed = [p for p in SOURCE_PREFIXES if p.endswith(":")]
-    return src == "human-keyboard" or any(src.startswith(p) and len(src) > len(p) for p in prefixed)
-
-
-STRING_ATTRS = ("settings", "source", "end_reason", "meta")  # start_time: _is_time
-
-
 def _first(mask: np.ndarray) -> int:
     return int(np.flatnonzero(mask)[0])
 
@@ -241,9 +196,14 @@ def _attr(value: Any) -> Any:
     return value.decode() if isinstance(value, bytes) else value
 
 
-def _shown(value: Any) -> str:
-    """An attribute's value as messages show it (a numpy scalar as its plain value)."""
-    return repr(_attr(value.item() if isinstance(value, np.generic) else value))
+def settings_problem(text: Any, settings: EnvSettings) -> str | None:
+    """What is wrong with an episode's `settings` (as stored) as the settings of a file of
+    `settings`: the attribute's own check, then equal to the file's."""
+    problem = episode_attr("settings").problem(_attr(text))
+    if problem is not None:
+        return problem
+    diff = parse_settings(_attr(text)).differences(settings)
+    return f"differ from the file's ({'; '.join(diff)})" if diff else None
 
 
 class RowDataset:
@@ -302,8 +262,7 @@ class _Screen:
     def __init__(self, checker: _Checker):
         self.c = checker
         self.demos = checker.demos
-        self.settings_ok: dict[Any, bool] = {}
-        self.source_ok: dict[Any, bool] = {}
+        self.settings_ok: dict[Any, bool] = {}  # by the settings' text
         s = self.demos.settings
         if s.kind == "atari":
             self.obs = (ATARI_OBS_DTYPE, (s.frame_size, s.frame_size))
@@ -366,52 +325,18 @@ class _Screen:
         suffix = name[len(EPISODE_PREFIX) :]
         if not suffix.isdigit() or str(int(suffix)) != suffix:
             return False
-        try:
-            settings, source = a["settings"], a["source"]
-            seed, n, score = a["seed"], a["length"], a["score"]
-            duration, speed, start, meta = a["duration_s"], a["speed"], a["start_time"], a["meta"]
-            reason = a["end_reason"]
-        except KeyError:
-            return False
+        if any(attr.name not in a or attr.problem(a[attr.name]) is not None
+               for attr in EPISODE_ATTRS):  # fmt: skip
+            return False  # a missing optional one: a warning
+        settings, n = a["settings"], a["length"]
         if settings not in self.settings_ok:
-            self.settings_ok[settings] = self.good_settings(settings)
-        if source not in self.source_ok:
-            self.source_ok[source] = self.good_source(source)
-        if not (
-            self.settings_ok[settings]
-            and self.source_ok[source]
-            and reason in END_REASONS
-            and type(seed) is int
-            and SEED_RANGE[0] <= seed <= SEED_RANGE[1]
-            and type(n) is int
-            and n >= 1
-            and type(score) in (int, float)
-            and math.isfinite(score)
-            and type(duration) in (int, float)
-            and 0 <= duration < math.inf
-            and type(speed) in (int, float)
-            and 0 < speed < math.inf
-            and _is_time(start)
-            and isinstance(meta, str)
-            and meta.startswith("{")
-        ):
+            self.settings_ok[settings] = not self.c.settings_differ(settings)
+        if not self.settings_ok[settings] or type(n) is not int or n < 1:
             return False
         # attrs_crc32 is not recomputed here: the row's own digest covers it, as written
         if self.demos.digests and type(a.get(ATTRS_DIGEST)) is not int:
             return False
         return self.datasets_ok(row, n)
-
-    def good_settings(self, text: Any) -> bool:
-        if not isinstance(text, str):
-            return False
-        try:
-            return not EnvSettings.from_json(text).differences(self.demos.settings)
-        except (ValueError, TypeError):
-            return False
-
-    @staticmethod
-    def good_source(src: Any) -> bool:
-        return isinstance(src, str) and _is_source(src)
 
     def datasets_ok(self, row: IndexRow, n: int) -> bool:
         """The row's datasets: every one present with its dtype and shape, a checksum filter
@@ -515,6 +440,10 @@ class _Checker:
         if wrong:
             self.digest_mismatch(name, key, wrong)
 
+    def settings_differ(self, text: str | bytes) -> list[str]:
+        """How an episode's valid `settings` (as stored) differ from the file's."""
+        return parse_settings(_attr(text)).differences(self.settings)
+
     # --- one episode -----------------------------------------------------------------------
     def episode(self, name: str) -> None:
         """Every check of one episode, then what is wrong with its index row."""
@@ -574,57 +503,21 @@ class _Checker:
             for key, why in unreadable.items():
                 self.add(name, key, f"cannot be read (damaged file: {why})")
         self.ep_attrs = a  # for the checks of the datasets against the attributes
-        for key in REQUIRED_ATTRS:
-            if key not in a and key not in unreadable:
-                self.add(name, key, "attribute missing")
-        for key in OPTIONAL_ATTRS:
-            if key not in a and key not in unreadable:
-                self.add(name, key, "attribute missing", "warning")
-        for key in STRING_ATTRS:
-            if key in a and not isinstance(a[key], (str, bytes)):
-                self.add(name, key, f"{_shown(a[key])} is not a string")
+        for attr in EPISODE_ATTRS:
+            if attr.name not in a and attr.name not in unreadable:
+                self.add(name, attr.name, "attribute missing",
+                         "error" if attr.required else "warning")  # fmt: skip
+        for attr in EPISODE_ATTRS:
+            if attr.name in a:
+                problem = attr.problem(_attr(a[attr.name]))
+                if problem is not None:
+                    self.add(name, attr.name, problem)
         settings = self.settings
-        if "settings" in a and isinstance(a["settings"], (str, bytes)):
-            try:
-                settings = EnvSettings.from_json(str(_attr(a["settings"])))
-            except (ValueError, TypeError) as e:
-                self.add(name, "settings", f"not valid settings: {e}")
-            else:
-                diff = settings.differences(self.settings)
-                if diff:
-                    self.add(name, "settings", f"differ from the file's ({'; '.join(diff)})")
-        if "source" in a and isinstance(a["source"], (str, bytes)):
-            src = str(_attr(a["source"]))
-            if not _is_source(src):
-                self.add(
-                    name, "source", f"{src!r} is not human-keyboard, policy:<name> or import:<fmt>"
-                )
-        if "end_reason" in a and isinstance(a["end_reason"], (str, bytes)):
-            reason = str(_attr(a["end_reason"]))
-            if reason not in END_REASONS:
-                self.add(name, "end_reason", f"{reason!r} is not one of {', '.join(END_REASONS)}")
-        for key, check, what in (
-            ("seed", _is_seed, f"an integer in {SEED_RANGE[0]}..{SEED_RANGE[1]}"),
-            ("length", lambda v: _is_integer(v) and int(v) >= 0, "an integer >= 0"),  # 0: below
-            ("score", lambda v: _is_number(v) and math.isfinite(v), "a finite number"),
-            ("duration_s", lambda v: _is_number(v) and 0 <= v < math.inf, "a number >= 0"),
-            ("speed", lambda v: _is_number(v) and 0 < v < math.inf, "a number > 0"),
-            ("start_time", _is_time, "an ISO-8601 time"),
-        ):
-            if key in a:
-                try:
-                    good = check(_attr(a[key]))
-                except (TypeError, ValueError, OverflowError):
-                    good = False
-                if not good:
-                    self.add(name, key, f"{_shown(a[key])} is not {what}")
-        if "meta" in a and isinstance(a["meta"], (str, bytes)):
-            try:
-                meta = json.loads(str(_attr(a["meta"])))
-            except ValueError:
-                meta = None
-            if not isinstance(meta, dict):
-                self.add(name, "meta", "not a JSON object")
+        if "settings" in a and episode_attr("settings").problem(_attr(a["settings"])) is None:
+            settings = parse_settings(_attr(a["settings"]))
+            diff = self.settings_differ(a["settings"])
+            if diff:
+                self.add(name, "settings", f"differ from the file's ({'; '.join(diff)})")
         if self.demos.digests:
             self.attrs_digest(name, a)
         return settings
@@ -690,7 +583,7 @@ class _Checker:
         votes = list(lengths.values()) + [r - 1 for r in frame_rows.values()]
         length_attr = self.ep_attrs.get("length")
         try:
-            attr_n = int(_attr(length_attr)) if _is_integer(length_attr) else None
+            attr_n = int(_attr(length_attr)) if is_integer(length_attr) else None
         except (TypeError, ValueError, OverflowError):
             attr_n = None
         if attr_n is not None:

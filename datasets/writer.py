@@ -19,25 +19,27 @@ import numpy as np
 
 from datasets.digests import ATTRS_DIGEST, DATA_DIGEST, attrs_digest, data_digest
 from datasets.diskfull import GuardedFile
-from datasets.env import EnvSettings, log_reward
+from datasets.env import EnvSettings
 from datasets.format import (
     COLUMN_CHUNK_ROWS,
     COMPRESSION,
     COMPRESSION_LEVEL,
     END_REASONS,
+    EPISODE_COLUMNS,
     FORMAT,
     FORMAT_VERSION,
     OBS_CHUNK_ROWS,
     READABLE_VERSIONS,
     RGB_CHUNK_ROWS,
     SEED_RANGE,
-    STEP_FIELDS,
+    STEP_COLUMNS,
     Episode,
     episode_name,
     has_checksums,
     has_digests,
     has_index,
     now_iso,
+    stored_attrs,
 )
 from datasets.index import (
     DatasetFacts,
@@ -206,7 +208,7 @@ def check_episode(ep: Episode, settings: EnvSettings) -> None:
         raise ValueError(f"seed {ep.seed!r} is not an integer in {lo}..{hi}")
     if len(ep.observations) != n + 1:
         raise ValueError(f"observations have {len(ep.observations)} rows, expected {n + 1}")
-    for name in ("rewards", "terminations", "truncations", "lives"):
+    for name in EPISODE_COLUMNS:
         if len(getattr(ep, name)) != n:
             raise ValueError(f"{name} has {len(getattr(ep, name))} rows, expected {n}")
     if not np.all(np.isfinite(ep.rewards)):
@@ -267,28 +269,9 @@ def _write_group(
     put("observations", obs, OBS_CHUNK_ROWS, True)
     if ep.rgb is not None:
         put("rgb", np.ascontiguousarray(ep.rgb, dtype=np.uint8), RGB_CHUNK_ROWS, True)
-    columns = {
-        "actions": ep.actions,
-        "rewards": ep.rewards,
-        "log_rewards": log_reward(ep.rewards),
-        "terminations": ep.terminations,
-        "truncations": ep.truncations,
-        "lives": ep.lives,
-    }
-    for name, dtype in STEP_FIELDS.items():
-        put(name, np.asarray(columns[name], dtype=dtype), COLUMN_CHUNK_ROWS, False)
-    attrs: dict[str, object] = {
-        "settings": settings_json(settings, version),
-        "seed": int(ep.seed),
-        "source": ep.source,
-        "start_time": ep.start_time,
-        "duration_s": float(ep.duration_s),
-        "speed": float(ep.speed),
-        "score": ep.score,
-        "length": ep.length,
-        "end_reason": ep.end_reason,
-        "meta": json.dumps(ep.meta, sort_keys=True),
-    }
+    for column in STEP_COLUMNS:
+        put(column.name, column.of(ep), COLUMN_CHUNK_ROWS, False)
+    attrs: dict[str, object] = stored_attrs(ep, settings_json(settings, version))
     if digests:  # of the values as written, which is what h5py reads back made plain
         attrs[ATTRS_DIGEST] = attrs_digest(attrs)
     for key, value in attrs.items():

@@ -33,7 +33,7 @@ import numpy as np
 
 from datasets.env import EnvSettings, make_env, settings_for
 from datasets.episode import end_reason_of
-from datasets.format import Episode
+from datasets.format import EPISODE_ATTRS, Episode, EpisodeAttr, record_fields, record_value
 from datasets.importers.common import (
     FLOAT32_MAX,
     UNKNOWN_SEED,
@@ -45,6 +45,7 @@ from datasets.validate import validate
 
 SOURCE = "import:minari"
 ENTRY_POINT = "datasets.importers.minari_io:make_minari_env"
+PREFIX = "dqfd_"  # of the episode metadata that carries an episode's attributes
 STAGING = ".dqfd-export-"  # an export is built in <root>/.dqfd-export-<pid>-<random>/
 
 
@@ -225,15 +226,14 @@ def export_minari(
 
 
 def _episode_attrs(ep: Episode) -> dict[str, Any]:
-    return {
-        "dqfd_source": ep.source,
-        "dqfd_end_reason": ep.end_reason,
-        "dqfd_seed": int(ep.seed),
-        "dqfd_start_time": ep.start_time,
-        "dqfd_duration_s": float(ep.duration_s),
-        "dqfd_speed": float(ep.speed),
-        "dqfd_meta": json.dumps(ep.meta, sort_keys=True),
-    }
+    """An episode's own attributes (EPISODE_ATTRS of origin "episode") as Minari episode
+    metadata `dqfd_<name>`, stored as the demo file stores them."""
+    return {f"{PREFIX}{a.name}": a.encode(record_value(ep, a)) for a in _carried()}
+
+
+def _carried() -> tuple[EpisodeAttr, ...]:
+    """The attributes an `Episode` carries (the others come from its columns or the file)."""
+    return tuple(a for a in EPISODE_ATTRS if a.origin == "episode")
 
 
 def _settings_of(metadata: dict[str, Any], game: str | None, dataset_id: str) -> EnvSettings:
@@ -377,18 +377,26 @@ def _episode_from(
         raise ImportFormatError(f"{where}: infos['lives'] has {len(lives)} rows for {n} steps")
     terminations = np.asarray(data.terminations, bool)
     truncations = np.asarray(data.truncations, bool)
-    end_reason = str(attrs.get("dqfd_end_reason", ""))
+    end_reason = str(attrs.get(f"{PREFIX}end_reason", ""))
     if not end_reason:
         ended = terminations[-1] or truncations[-1]
         end_reason = end_reason_of(terminations[-1], truncations[-1], game) if ended else "player"
     if not (terminations[-1] or truncations[-1]):
         truncations = truncations.copy()
         truncations[-1] = True  # the dataset stopped mid-game: the player's end, as dqfd marks it
-    seed = attrs.get("dqfd_seed", attrs.get("seed"))
-    meta = json.loads(attrs["dqfd_meta"]) if "dqfd_meta" in attrs else {}
-    meta.update({"minari_dataset": dataset_id, "minari_episode": i})
-    if "dqfd_source" in attrs:
-        meta["original_source"] = str(attrs["dqfd_source"])
+    values = {a.name: a.value_in(attrs, f"{PREFIX}{a.name}") for a in _carried()}
+    seed = attrs.get(f"{PREFIX}seed", attrs.get("seed"))  # else Minari's own
+    meta = dict(values["meta"], minari_dataset=dataset_id, minari_episode=i)
+    if f"{PREFIX}source" in attrs:
+        meta["original_source"] = values["source"]
+    values.update(
+        seed=int(seed) if seed is not None else UNKNOWN_SEED,
+        source=SOURCE,
+        end_reason=end_reason,
+        meta=meta,
+    )
+    if f"{PREFIX}duration_s" not in attrs:
+        values["duration_s"] = n * 4 / 60  # the emulated time at 4 frames a step
     return Episode(
         observations=obs.astype(obs_dtype, copy=False),
         actions=np.asarray(data.actions, np.int32),
@@ -396,13 +404,7 @@ def _episode_from(
         terminations=terminations,
         truncations=truncations,
         lives=lives,
-        seed=int(seed) if seed is not None else UNKNOWN_SEED,
-        source=SOURCE,
-        end_reason=end_reason,
-        start_time=str(attrs.get("dqfd_start_time", "")),
-        duration_s=float(attrs.get("dqfd_duration_s", n * 4 / 60)),
-        speed=float(attrs.get("dqfd_speed", 1.0)),
-        meta=meta,
+        **record_fields(Episode, values),
     )
 
 
