@@ -1,227 +1,30 @@
 """`dqfd`: record demonstrations, inspect demo files, train DQfD on them.
 
 Each subcommand is a thin layer: parse options, call the package that does the work, and
-turn every expected failure into one line on stderr and a non-zero exit code.
+turn every expected failure into one line on stderr and a non-zero exit code (cli_support.py:
+one-line errors, the Ctrl-C rule, the option types).
 """
 
 from __future__ import annotations
 
-import contextlib
-import functools
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any
 
 import click
 
-# Exceptions that mean "bad input": reported as one line, never as a traceback.
-EXPECTED_ERRORS: tuple[type[BaseException], ...] = (
-    OSError,
-    ValueError,
-    KeyError,
+from cli_support import (
+    EXPECTED_ERRORS,
+    INTERRUPTED,
+    FiniteRange,
+    LazyHelp,
+    Threads,
+    check_path,
+    interrupt_exits,
+    one_line_errors,
+    raise_pending,
+    shown,
 )
-
-
-INTERRUPTED = 130  # the exit status of a command stopped by Ctrl-C, as shells report it
-TERMINATED = 143  # and by SIGTERM (128 + 15), for the commands that catch it
-
-
-def _quiet_broken_pipe() -> None:
-    """The reader of stdout went away (`dqfd inspect FILE | head`): stop quietly, exit 0."""
-    import os
-    import sys
-
-    try:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())  # so the final flush at exit does not fail too
-    except (OSError, ValueError):
-        pass
-    raise SystemExit(0)
-
-
-def one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Report expected failures as `Error: <message>` and exit 1, without a traceback."""
-
-    @functools.wraps(fn)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        import sys
-
-        from datasets.reader import DemoFileError
-
-        try:
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                sys.stdout.flush()  # a closed pipe fails here rather than at exit
-        except click.ClickException:
-            raise
-        except BrokenPipeError:
-            _quiet_broken_pipe()
-        except (DemoFileError, *EXPECTED_ERRORS) as e:
-            from datasets.text import escape_controls
-
-            message = str(e).splitlines()[0] if str(e) else type(e).__name__
-            raise click.ClickException(escape_controls(message)) from None
-
-    return wrapper
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where the command is (as Ctrl-C is), so that its clean-up runs."""
-
-
-_PENDING: list[BaseException] = []  # a signal's exception, kept until it has been raised
-
-
-def raise_pending() -> None:
-    """Raise the Ctrl-C or SIGTERM received inside `_sigterm_interrupts` again: called at safe
-    points (a command's per-episode progress), since an exception raised while Python runs a
-    weakref or h5py callback is swallowed there (and not printed: `_sigterm_interrupts` hides
-    a swallowed one, which this raises)."""
-    if _PENDING:
-        raise _PENDING[0]
-
-
-@contextlib.contextmanager
-def _sigterm_interrupts() -> Iterator[None]:
-    """While inside, SIGTERM raises Terminated (and Ctrl-C KeyboardInterrupt) in the main
-    thread instead of ending the process at once (which would leave a temporary output
-    behind); `raise_pending` raises it again where it may have been swallowed."""
-    import signal
-    import sys
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def raise_signal(signum: int, frame: Any) -> None:
-        e = Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
-        _PENDING.append(e)
-        raise e
-
-    def quiet_swallowed(unraisable: Any) -> None:  # raised again by raise_pending
-        if not (_PENDING and isinstance(unraisable.exc_value, KeyboardInterrupt)):
-            previous_hook(unraisable)
-
-    previous = {n: signal.signal(n, raise_signal) for n in (signal.SIGTERM, signal.SIGINT)}
-    previous_hook, sys.unraisablehook = sys.unraisablehook, quiet_swallowed
-    try:
-        yield
-    finally:
-        for n, handler in previous.items():
-            signal.signal(n, handler)
-        sys.unraisablehook = previous_hook
-        _PENDING.clear()
-
-
-def interrupt_exits(
-    saved: Callable[[dict[str, Any]], str], sigterm: bool = False
-) -> Callable[..., Any]:
-    """On Ctrl-C, print what `saved(kwargs)` says was kept and exit 130 (no traceback); with
-    `sigterm`, SIGTERM does the same and exits 143 (128 + its number), as shells report it."""
-
-    def decorate(fn: Callable[..., Any]) -> Callable[..., Any]:
-        @functools.wraps(fn)
-        def wrapper(*args: Any, **kwargs: Any) -> Any:
-            try:
-                try:
-                    with _sigterm_interrupts() if sigterm else contextlib.nullcontext():
-                        return fn(*args, **kwargs)
-                except SystemError as e:  # raised in an h5py callback, it comes wrapped
-                    cause = e.__cause__ or e.__context__
-                    if not isinstance(cause, KeyboardInterrupt):
-                        raise
-                    raise cause from None
-            except KeyboardInterrupt as e:
-                term = isinstance(e, Terminated)
-                click.echo(f"{'terminated' if term else 'interrupted'}: {saved(kwargs)}", err=True)
-                raise SystemExit(TERMINATED if term else INTERRUPTED) from None
-
-        return wrapper
-
-    return decorate
-
-
-def _console(**kwargs: Any) -> Any:
-    """A rich Console whose closed pipe raises BrokenPipeError (rich itself exits 1)."""
-    from rich.console import Console
-
-    class PipeConsole(Console):
-        def on_broken_pipe(self) -> None:
-            self.quiet = True
-            raise BrokenPipeError
-
-    return PipeConsole(**kwargs)
-
-
-class FiniteRange(click.ParamType):
-    """A float from `lo` to `hi` (inclusive); NaN and infinity are refused, naming the flag."""
-
-    name = "float"
-
-    def __init__(self, lo: float, hi: float, what: str):
-        self.lo, self.hi, self.what = lo, hi, what
-
-    def convert(
-        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
-    ) -> float:
-        import math
-
-        try:
-            x = float(value)
-        except (TypeError, ValueError):
-            self.fail(f"{value!r} is not a number", param, ctx)
-        if not math.isfinite(x) or not self.lo <= x <= self.hi:
-            self.fail(f"{value} is not {self.what}", param, ctx)
-        return x
-
-
-def usable_cores() -> int:
-    """The CPU cores this process may run on (its affinity mask; all cores where unknown)."""
-    import os
-
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # not Linux
-        return os.cpu_count() or 1
-
-
-def auto_threads() -> int:
-    """`--threads auto`: the cores this process may use that other processes are not using
-    (its affinity, less the share of the 1-minute load average that falls on them), at least
-    1. On 2 cores with a load average of about 8, 2 threads ran a pre-training update 10-20x
-    slower than 1 thread did (threads that wait for each other at every operation, one of them
-    off its core)."""
-    import os
-
-    cores = usable_cores()
-    try:
-        load = os.getloadavg()[0]
-    except (AttributeError, OSError):  # not available: take the cores as free
-        return cores
-    busy = load / (os.cpu_count() or cores)  # the share of every core others keep busy
-    return max(1, min(cores, round(cores * (1 - busy))))
-
-
-class Threads(click.ParamType):
-    """`auto` (kept as the string, resolved by the command) or a whole number >= 1."""
-
-    name = "auto|N"
-
-    def convert(
-        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
-    ) -> int | str:
-        if isinstance(value, int) or value == "auto":
-            n = value
-        else:
-            try:
-                n = int(str(value))
-            except ValueError:
-                self.fail(f"{value!r} is not 'auto' or a whole number of threads", param, ctx)
-        if n != "auto" and n < 1:
-            self.fail(f"{value} is not 'auto' or a number of threads >= 1", param, ctx)
-        return n
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -230,173 +33,51 @@ def main() -> None:
     """Record Atari play, inspect demo files, and train DQfD on them."""
 
 
-# --- inspect -------------------------------------------------------------------------------
-@contextlib.contextmanager
-def _json_on_failure(path: str, as_json: bool) -> Iterator[None]:
-    """With --json, a file that cannot be read still gives one JSON object on stdout (ok false,
-    the error, and a validation report with that one problem); the error line goes to stderr
-    and the exit status is non-zero as without --json."""
-    import json
+def _warn(line: str) -> None:
+    click.echo(f"Warning: {line}", err=True)
 
-    from datasets.reader import DemoFileError
+
+def _open_display(alternative: str | None = None) -> None:
+    """Open the video system first: with no screen, say so before anything is loaded."""
+    from recorder.display import NoDisplayError, open_video
 
     try:
-        yield
-    except (DemoFileError, click.ClickException, *EXPECTED_ERRORS) as e:
-        if as_json:
-            text = e.format_message() if isinstance(e, click.ClickException) else str(e)
-            line = text.splitlines()[0] if text else type(e).__name__
-            problem = {"file": path, "episode": None, "field": "file", "message": line,
-                       "severity": "error"}  # fmt: skip
-            doc = {"file": path, "ok": False, "error": line,
-                   "validation": {"file": path, "ok": False, "problems": [problem]}}  # fmt: skip
-            click.echo(json.dumps(doc, indent=2))
-        raise
+        open_video(*([] if alternative is None else [alternative]))
+    except NoDisplayError as e:
+        raise click.ClickException(str(e)) from None
 
 
-def _same_file(a: str, b: str) -> bool:
+# --- inspect -------------------------------------------------------------------------------
+def _check_inspect_options(
+    path: str, quick: bool, frames: bool, plot: str | None, video: str | None, episode: int | None
+) -> None:
+    """Refuse flags that contradict each other, and outputs that could not be written."""
     import os
 
-    return os.path.exists(a) and os.path.exists(b) and os.path.samefile(a, b)
+    if quick and frames:
+        raise click.UsageError("--quick and --frames contradict each other")
+    if video is not None and episode is None:
+        raise click.UsageError("--video needs --episode N")
+    if episode is not None and video is None:
+        raise click.UsageError("--episode goes with --video FILE")
+    if video is not None:
+        from datasets.media import VIDEO_SUFFIXES
 
+        if not video.lower().endswith(VIDEO_SUFFIXES):
+            raise click.UsageError(f"--video {video}: must end in .gif or .mp4")
+    for out in (plot, video):
+        if out is not None and os.path.exists(out) and os.path.exists(path):
+            if os.path.samefile(out, path):
+                raise click.UsageError(f"{out} is the demo file itself; choose another output")
+    if plot is not None:
+        check_path("--plot", plot, "plot")
+    if video is not None:
+        from datasets.media import check_video_path
 
-def _rate(r: dict[str, Any]) -> str:
-    """An episode's achieved rate against its target, e.g. "14.9/15 steps/s", and "slow" under
-    90% of the target; empty for episodes that did not record it."""
-    achieved, target = r.get("achieved_steps_per_second"), r.get("steps_per_second")
-    if achieved is None:
-        return ""
-    if target is None:
-        return f"{achieved:.3g} steps/s"
-    return f"{achieved:.3g}/{target:g} steps/s" + (" slow" if r.get("slow") else "")
-
-
-def _episode_table(rows: list[dict[str, Any]]) -> Any:
-    """The episode table as one rich Text: plain columns (a rich Table costs ~1 ms a row, 5 s
-    for 5,000 episodes), the file's text never read as markup, invalid episodes in red."""
-    from rich.text import Text
-
-    def num(x: float | None, fmt: str = "{:g}") -> str:
-        return "-" if x is None else fmt.format(x)
-
-    heads = ["id", "game", "source", "steps", "score", "duration", "ended", "valid"]
-    right = {"id", "steps", "score", "duration"}
-    cells = [
-        [str(r["id"]), r["game"], r["source"], str(r["steps"]), num(r["score"]),
-         num(r["duration_s"], "{:.1f}s"), r["end_reason"], "yes" if r["valid"] else "no"]
-        for r in rows
-    ]  # fmt: skip
-    rates = [_rate(r) for r in rows]
-    if any(rates):
-        heads.append("rate")
-        for row, rate in zip(cells, rates, strict=True):
-            row.append(rate)
-    widths = [max([len(h), *(len(c[k]) for c in cells)]) for k, h in enumerate(heads)]
-
-    def line(values: list[str]) -> str:
-        cols = zip(values, widths, heads, strict=True)
-        return "  ".join(v.rjust(w) if h in right else v.ljust(w) for v, w, h in cols).rstrip()
-
-    text = Text()
-    text.append(line(heads) + "\n", style="bold")
-    text.append("  ".join("-" * w for w in widths) + "\n")
-    valid_at = sum(widths[:7]) + 2 * 7  # where the valid column starts
-    for row, r in zip(cells, rows, strict=True):
-        start = len(text)
-        text.append(line(row) + "\n")
-        if not r["valid"]:
-            text.stylize("red", start + valid_at, start + valid_at + 2)
-    text.rstrip()
-    return text
-
-
-def _print_inspection(
-    summary: dict[str, Any],
-    report: Any,
-    replays: list[Any] | None,
-    console: Any,
-    quick: bool,
-    episodes: list[dict[str, Any]] | None = None,
-) -> None:
-    """Render `inspect`'s findings with rich: episodes, totals, actions, rewards, checks.
-    `episodes`: the rows as the table shows them (control characters escaped, not markup)."""
-    from rich import box
-    from rich.table import Table
-
-    def num(x: float | None, fmt: str = "{:g}") -> str:
-        return "-" if x is None else fmt.format(x)
-
-    made = [
-        f"{name} {summary[key]}"
-        for name, key in (("ale-py", "ale_version"), ("gymnasium", "gymnasium_version"),
-                          ("OpenCV", "opencv_version"))  # fmt: skip
-        if summary.get(key)
-    ]
-    head = (
-        f"[bold]{summary['file']}[/]: {summary['game']} ({summary['format']} "
-        f"v{summary['format_version']}, {', '.join([str(summary['created_by']), *made])})"
-    )
-    console.print(head, highlight=False)
-    console.print(_episode_table(summary["episodes"] if episodes is None else episodes),
-                  soft_wrap=True)  # fmt: skip
-    t, rw = summary["totals"], summary["rewards"]
-    mean = rw["per_episode_score"]["mean"]
-    console.print(
-        f"Totals: {t['episodes']} episodes ({t['valid_episodes']} valid), {t['steps']} steps, "
-        f"score {num(t['score'])} (mean {num(mean, '{:.2f}')} per episode), "
-        f"{num(t['duration_s'], '{:.1f}')} s played",
-        highlight=False,
-    )
-    actions = Table(title="Actions", box=box.SIMPLE_HEAD, pad_edge=False, title_justify="left")
-    for col in ("id", "action", "steps", "share", ""):
-        actions.add_column(col, justify="left" if col in ("action", "") else "right")
-    top = max((a["fraction"] for a in summary["actions"]), default=0.0) or 1.0
-    for a in summary["actions"]:
-        bar = "#" * round(20 * a["fraction"] / top)
-        actions.add_row(str(a["id"]), a["name"], str(a["count"]), f"{a['fraction']:.1%}", bar)
-    console.print(actions)
-    ps, pe = rw["per_step"], rw["per_episode_score"]
-    values = ", ".join(f"{num(v['value'])} x{v['count']}" for v in rw["values"])
-    console.print(
-        f"Rewards per step: {rw['steps']} steps, {rw['positive']} positive, "
-        f"{rw['negative']} negative, {rw['zero']} zero; mean {num(ps['mean'], '{:.4g}')}, "
-        f"std {num(ps['std'], '{:.4g}')}, min {num(ps['min'])}, max {num(ps['max'])}\n"
-        f"Reward values: {values or '-'}\n"
-        f"Episode scores: mean {num(pe['mean'], '{:.4g}')}, std {num(pe['std'], '{:.4g}')}, "
-        f"min {num(pe['min'])}, median {num(pe['median'])}, max {num(pe['max'])}",
-        highlight=False,
-    )
-    n_err, n_warn = len(report.errors), len(report.warnings)
-    console.print(
-        "Validation: [green]OK[/]"
-        if report.ok
-        else f"Validation: [red]{n_err} problem{'s' * (n_err != 1)}[/] (listed on stderr)",
-        f"({n_warn} warning{'s' * (n_warn != 1)})" if n_warn else "",
-    )
-    if summary["checksums"]:
-        line = "Checksums: Fletcher-32 on every chunk; " + (
-            "the frames were not read (--quick)" if quick else "every chunk was read and checked"
-        )
-    else:
-        line = (
-            f"Checksums: none (format version {summary['format_version']}): damage that still "
-            "decompresses cannot be detected" + ("; frames not read (--quick)" if quick else "")
-        )
-    console.print(line, highlight=False)
-    from datasets.summary import digest_line
-
-    console.print(digest_line(summary, quick), highlight=False)
-    if replays is not None:
-        bad = [r for r in replays if r.ok is False]
-        skipped = [r for r in replays if r.ok is None]
-        if not bad:
-            matched = len(replays) - len(skipped)
-            console.print(f"Replay check: [green]OK[/], {matched} episodes match")
-        for r in bad:
-            console.print(f"Replay check: [red]{r}[/]", highlight=False)
-        for r in skipped:
-            console.print(f"Replay check: {r}", highlight=False)
-
+        try:  # a folder that cannot be written fails now, not after the work
+            check_video_path(video)
+        except ValueError as e:
+            raise click.ClickException(f"--video {shown(str(e))}") from None
 
 @main.command()
 @click.argument("path", type=click.Path(path_type=str))
@@ -446,105 +127,34 @@ def inspect(
     import json
     import sys
 
-    from datasets.provenance import version_warnings
-    from datasets.reader import DemoFile
-    from datasets.replay_check import replay_check
-    from datasets.summary import summarize
-    from datasets.validate import validate
+    from datasets.inspection import (
+        NoSuchEpisode,
+        failure_doc,
+        inspect_file,
+        pipe_console,
+        print_inspection,
+    )
+    from datasets.reader import DemoFileError
 
-    if quick and frames:
-        raise click.UsageError("--quick and --frames contradict each other")
-    if video is not None and episode is None:
-        raise click.UsageError("--video needs --episode N")
-    if episode is not None and video is None:
-        raise click.UsageError("--episode goes with --video FILE")
-    if video is not None:
-        from datasets.media import VIDEO_SUFFIXES
-
-        if not video.lower().endswith(VIDEO_SUFFIXES):
-            raise click.UsageError(f"--video {video}: must end in .gif or .mp4")
-    for out in (plot, video):
-        if out is not None and _same_file(out, path):
-            raise click.UsageError(f"{out} is the demo file itself; choose another output")
-    if plot is not None:
-        _check_path("--plot", plot, "plot")
-    if video is not None:
-        from datasets.media import check_video_path
-
-        try:  # a folder that cannot be written fails now, not after the work
-            check_video_path(video)
-        except ValueError as e:
-            raise click.ClickException(f"--video {_shown(str(e))}") from None
-
-    err = _console(stderr=True, highlight=False)
-    with _json_on_failure(path, as_json), DemoFile(path, strict=False) as demos:
-        drift = version_warnings(path, demos.attrs, demos.settings)
-        if demos.writer_pid is not None:
-            who = f"pid {demos.writer_pid}" if demos.writer_pid > 0 else "another process"
-            drift.append(f"{path}: {who} is recording into this file; shown are the episodes "
-                         "it had finished writing")  # fmt: skip
-        for line in drift:
-            click.echo(f"Warning: {line}", err=True)
-        report = validate(demos, frames=not quick, quick=quick)
-        summary = summarize(demos, report)
-        replays = None
-        if replay and report.ok:
-            from rich.progress import Progress
-
-            with Progress(console=err, transient=True) as bar:
-                task = bar.add_task("replaying", total=summary["totals"]["steps"])
-                replays = replay_check(demos, progress=lambda k: bar.advance(task, k))
-        outputs: dict[str, Any] = {}
-        if report.ok and plot is not None:
-            from datasets.media import plot_summary
-
-            outputs["plot"] = str(plot_summary(summary, plot))
-        if report.ok and video is not None:
-            from datasets.media import write_video
-
-            ids = [e.index for e in demos.episodes]
-            if episode not in ids:
-                raise click.UsageError(
-                    f"--episode {episode}: {path}: no episode {episode} (ids {ids[0]}..{ids[-1]})"
-                    if ids
-                    else f"--episode {episode}: {path}: the file has no episodes"
-                )
-            written, count = write_video(demos, ids.index(episode), video, fps=fps)
-            outputs["video"] = {"path": str(written), "episode": episode, "frames": count}
-
+    _check_inspect_options(path, quick, frames, plot, video, episode)
+    try:
+        found = inspect_file(path, quick, replay, plot, video, episode, fps, warn=_warn)
+    except (DemoFileError, *EXPECTED_ERRORS) as e:
+        if as_json:  # one JSON object on stdout all the same; the error line goes to stderr
+            line = str(e).splitlines()[0] if str(e) else type(e).__name__
+            click.echo(json.dumps(failure_doc(path, line), indent=2))
+        if isinstance(e, NoSuchEpisode):
+            raise click.UsageError(str(e)) from None
+        raise
     if as_json:
-        doc = {
-            **summary,
-            "validation": report.to_dict(),
-            "version_warnings": drift,
-            "replay": None if replays is None else [r.to_dict() for r in replays],
-            "outputs": outputs,
-        }
-        click.echo(json.dumps(doc, indent=2))
+        click.echo(json.dumps(found.to_dict(), indent=2))
     else:
-        from rich.markup import escape
-
-        from datasets.summary import for_display
-
-        shown = for_display(summary, escape)  # the file's text: no terminal escapes, no markup
-        rows = for_display(summary["episodes"])  # the table's: printed as text, not markup
-        _print_inspection(shown, report, replays, _console(highlight=False), quick, rows)
-        for key, value in outputs.items():
-            where = (
-                value if isinstance(value, str) else f"{value['path']} ({value['frames']} frames)"
-            )
-            click.echo(f"Wrote {key}: {where}")
-    for p in report.problems:
-        click.echo(f"{'Error' if p.severity == 'error' else 'Warning'}: {p}", err=True)
-    if not report.ok:
-        skipped = [
-            name
-            for name, asked in (("--replay", replay), ("--plot", plot), ("--video", video))
-            if asked
-        ]
-        if skipped:
-            click.echo(f"Error: {path}: invalid file; skipped {', '.join(skipped)}", err=True)
-    if not report.ok or (replays is not None and any(r.ok is False for r in replays)):
+        print_inspection(found, pipe_console(highlight=False))
+        for line in found.written():
+            click.echo(line)
+    for line in found.problem_lines({"--replay": replay, "--plot": plot, "--video": video}):
+        click.echo(line, err=True)
+    if found.failed:
         sys.exit(1)
 
 
@@ -566,13 +176,48 @@ class _RecordCommand(click.Command):
             formatter.write(f"  {line}\n")
 
 
+def _speed_help() -> str:
+    """--speed's help, with the default speeds of the key maps (recorder/keys.py)."""
+    from fractions import Fraction
+
+    from recorder.keys import GYM_KEYS
+
+    def speed(x: float) -> str:
+        return f"{x:g}" if len(f"{x:g}") <= 4 else str(Fraction(x).limit_denominator(10))
+
+    slowed = []
+    for m in GYM_KEYS.values():  # a key map's reason starts with its rate: "10 steps/s: ..."
+        rate = m.why.split(":", 1)[0]
+        rate = rate if not slowed else rate.removesuffix(" steps/s")
+        slowed.append(f"{m.game} {speed(m.speed)}" + (f" ({rate})" if "steps/s" in m.why else ""))
+    return (
+        "Game speed multiplier, stored with each episode. 1 is a game's own rate (Atari: real "
+        "time, 60 frames/s = 15 steps/s). Default: 1, but keyboard play of classic control is "
+        f"slowed so that a person can react: {', '.join(slowed)}; the reasons are listed below."
+    )
+
+
+def _policy_help() -> str:
+    """--policy's help, with the games of the scripted and simulated players' registries."""
+    from recorder.human import GAMES as HUMAN_GAMES
+    from recorder.human import SKILLS
+    from recorder.scripted import GAMES
+
+    skills = "|".join(sorted(SKILLS, key=lambda s: -SKILLS[s].rt_median_s))  # slowest first
+    return (
+        f"Record a policy instead of the keyboard: random, scripted:<name> "
+        f"({', '.join(sorted(GAMES))}), human:<game>[:{skills}] (a simulated person; games "
+        f"{', '.join(sorted(HUMAN_GAMES))}; default average), or a checkpoint."
+    )
+
+
 def _check_out(out: str, settings: Any) -> None:
     """Refuse, before anything is played, an --out that could not take the recording."""
     from datasets.preflight import check_output
 
     problem = check_output(out, settings)
     if problem is not None:
-        raise click.ClickException(f"--out {_shown(out)}: {problem}")
+        raise click.ClickException(f"--out {shown(out)}: {problem}")
 
 
 def _load_checkpoint_policy(path: str, settings: Any) -> Any:
@@ -583,6 +228,72 @@ def _load_checkpoint_policy(path: str, settings: Any) -> Any:
             "checkpoint policies need the trainer (dqfd/evaluate.py)"
         ) from None
     return load_policy(path, settings)
+
+
+def _record_settings(game: str, max_minutes: float, out: str) -> Any:
+    """The game's settings, once --out and the game's dependencies are known to be fine."""
+    from gymnasium import error as gym_error
+
+    from datasets.env import FRAMES_PER_SECOND, make_env, settings_for
+
+    frames = int(round(max_minutes * 60 * FRAMES_PER_SECOND))
+    settings = settings_for(game, max_episode_frames=frames)
+    _check_out(out, settings)
+    if settings.kind == "gym":
+        try:
+            make_env(settings).close()  # a missing optional dependency (Box2D) shows up here
+        except gym_error.DependencyNotInstalled as e:
+            raise click.ClickException(f"{settings.game}: {e}") from None
+    return settings
+
+
+def _record_headless(
+    settings: Any, out: str, policy: str, seed: int, rgb: bool, episodes: int | None,
+    play_minutes: float | None,
+) -> str:  # fmt: skip
+    """Record `policy` with no window; the line that sums the episodes up."""
+    from datasets.env import FRAMES_PER_SECOND, make_env
+    from recorder.headless import record_policy, resolve_policy
+
+    factory, source = resolve_policy(policy, settings, seed, _load_checkpoint_policy)
+    env = make_env(settings, keep_rgb=rgb)
+    results = record_policy(
+        settings, factory(env), out, env, episodes or (None if play_minutes else 1),
+        source, seed, rgb, echo=click.echo, play_minutes=play_minutes,
+    )  # fmt: skip
+    scores = [s for _, s, _ in results]
+    steps = sum(n for n, _, _ in results)
+    return (
+        f"mean score {sum(scores) / len(scores):g} over {len(scores)} episode(s), "
+        f"{steps} steps ({steps * settings.frame_skip / 60 / FRAMES_PER_SECOND:.1f} min)"
+    )
+
+
+def _record_window(
+    settings: Any, out: str, policy: str | None, seed: int, rgb: bool, episodes: int | None,
+    speed: float | None, zoom: int | None,
+) -> str:  # fmt: skip
+    """Record the keyboard (or `policy`, watched) in the game window; the line that sums up."""
+    import pygame
+
+    from recorder.headless import resolve_policy
+    from recorder.play import HUMAN_SOURCE, KeyboardRecorder
+
+    factory, source = None, HUMAN_SOURCE
+    if policy is not None:
+        factory, source = resolve_policy(policy, settings, seed, _load_checkpoint_policy)
+    rec = KeyboardRecorder(
+        settings, out, episodes=episodes, speed=speed, zoom=zoom, keep_rgb=rgb, seed=seed,
+        policy=factory, source=source, echo=click.echo, start_screen=factory is None,
+    )  # fmt: skip
+    try:
+        result = rec.run()
+    except pygame.error as e:
+        raise click.ClickException(
+            f"cannot open the game window ({e}); record a policy with --headless instead"
+        ) from None
+    discarded = f", {result.discarded} discarded" if result.discarded else ""
+    return f"{len(result.saved)} episode(s) saved to {out}{discarded}"
 
 
 @main.command(cls=_RecordCommand)
@@ -609,10 +320,8 @@ def _load_checkpoint_policy(path: str, settings: Any) -> Any:
 @click.option(
     "--speed",
     type=FiniteRange(0.01, 100.0, "a speed from 0.01 to 100"),
-    help="Game speed multiplier, stored with each episode. 1 is a game's own rate (Atari: real "
-    "time, 60 frames/s = 15 steps/s). Default: 1, but keyboard play of classic control is "
-    "slowed so that a person can react: CartPole-v1 0.2 (10 steps/s), Acrobot-v1 1/3 (5), "
-    "MountainCar-v0 1 (30), LunarLander-v3 0.5 (25); the reasons are listed below.",
+    cls=LazyHelp,
+    help_text=_speed_help,
 )
 @click.option(
     "--zoom",
@@ -625,13 +334,7 @@ def _load_checkpoint_policy(path: str, settings: Any) -> Any:
     help="Reset seed of the first episode (then +1 each).",
 )
 @click.option("--rgb/--no-rgb", default=False, help="Also store the full-resolution screen.")
-@click.option(
-    "--policy",
-    help="Record a policy instead of the keyboard: random, scripted:<name> (boxing, "
-    "breakout, cartpole, freeway, mountaincar, pong), human:<game>[:novice|average|expert] "
-    "(a simulated person; games boxing, breakout, freeway, pong; default average), or a "
-    "checkpoint.",
-)
+@click.option("--policy", cls=LazyHelp, help_text=_policy_help)
 @click.option("--headless", is_flag=True, help="No window, full speed (needs --policy).")
 @interrupt_exits(lambda kw: f"every episode finished before Ctrl-C is saved in {kw['out']}")
 @one_line_errors
@@ -656,70 +359,14 @@ def record(
     if play_minutes is not None and not headless:
         raise click.UsageError("--play-minutes needs --headless (a window records until closed)")
     if not headless:
-        from recorder.display import NoDisplayError, open_video
-
-        try:
-            open_video()  # first: with no screen, say so before anything is loaded
-        except NoDisplayError as e:
-            raise click.ClickException(str(e)) from None
-
-    from gymnasium import error as gym_error
-
-    from datasets.env import FRAMES_PER_SECOND, make_env, settings_for
-
-    frames = int(round(max_minutes * 60 * FRAMES_PER_SECOND))
-    settings = settings_for(game, max_episode_frames=frames)
-    _check_out(out, settings)
-    if settings.kind == "gym":
-        try:
-            make_env(settings).close()  # a missing optional dependency (Box2D) shows up here
-        except gym_error.DependencyNotInstalled as e:
-            raise click.ClickException(f"{settings.game}: {e}") from None
+        _open_display()
+    settings = _record_settings(game, max_minutes, out)
     seed = secrets.randbelow(2**31) if seed is None else seed
     if headless:
-        from recorder.headless import record_policy, resolve_policy
-
-        factory, source = resolve_policy(policy, settings, seed, _load_checkpoint_policy)
-        env = make_env(settings, keep_rgb=rgb)
-        try:
-            results = record_policy(
-                settings, factory(env), out, env, episodes or (None if play_minutes else 1),
-                source, seed, rgb, echo=click.echo, play_minutes=play_minutes,
-            )  # fmt: skip
-        except KeyboardInterrupt:  # every episode finished before this one is already saved
-            click.echo(f"interrupted; the episodes finished so far are in {out}", err=True)
-            raise SystemExit(INTERRUPTED) from None
-        scores = [s for _, s, _ in results]
-        steps = sum(n for n, _, _ in results)
-        click.echo(
-            f"mean score {sum(scores) / len(scores):g} over {len(scores)} episode(s), "
-            f"{steps} steps ({steps * settings.frame_skip / 60 / FRAMES_PER_SECOND:.1f} min)"
-        )
-        return
-
-    import pygame
-
-    from recorder.play import HUMAN_SOURCE, KeyboardRecorder
-
-    factory, source = None, HUMAN_SOURCE
-    if policy is not None:
-        from recorder.headless import resolve_policy
-
-        factory, source = resolve_policy(policy, settings, seed, _load_checkpoint_policy)
-    rec = KeyboardRecorder(
-        settings, out, episodes=episodes, speed=speed, zoom=zoom, keep_rgb=rgb, seed=seed,
-        policy=factory, source=source, echo=click.echo, start_screen=factory is None,
-    )  # fmt: skip
-    try:
-        result = rec.run()
-    except pygame.error as e:
-        raise click.ClickException(
-            f"cannot open the game window ({e}); record a policy with --headless instead"
-        ) from None
-    click.echo(
-        f"{len(result.saved)} episode(s) saved to {out}"
-        + (f", {result.discarded} discarded" if result.discarded else "")
-    )
+        assert policy is not None
+        click.echo(_record_headless(settings, out, policy, seed, rgb, episodes, play_minutes))
+    else:
+        click.echo(_record_window(settings, out, policy, seed, rgb, episodes, speed, zoom))
 
 
 # --- train / eval --------------------------------------------------------------------------
@@ -771,31 +418,85 @@ def _budget(
     return budget
 
 
-def _warn_versions(path: str | None) -> None:
-    """Print a warning line for each package whose version differs from the demo file's."""
-    from datasets.provenance import version_warnings
-    from datasets.reader import DemoFile, DemoFileError
+def _preset_help() -> str:
+    """--preset's help: the presets of dqfd/config.py."""
+    from dqfd.config import PRESETS
 
-    if path is None:
-        return
-    try:
-        with DemoFile(path, strict=False) as demos:
-            lines = version_warnings(path, demos.attrs, demos.settings)
-    except DemoFileError:
-        return  # the loader reports what is wrong with the file
-    for line in lines:
-        click.echo(f"Warning: {line}", err=True)
+    return f"{', '.join(PRESETS)}  [default: dqfd]"
+
+
+def _overrides(fields: dict[str, Any], bf16_alias: bool) -> dict[str, Any]:
+    """The Config fields given as flags (--bf16: the flag before --precision existed)."""
+    overrides = {k: v for k, v in fields.items() if v is not None}
+    if bf16_alias:
+        if overrides.get("precision", "bf16") != "bf16":
+            other = overrides["precision"]
+            raise click.ClickException(f"--bf16 conflicts with --precision {other}")
+        overrides["precision"] = "bf16"
+    return overrides
+
+
+def _resume(resume_dir: str, out: str | None, dev: Any, preset: str | None, demos: str | None,
+            overrides: dict[str, Any], **kw: Any) -> Any:  # fmt: skip
+    """Continue the run in `resume_dir`, once its refusals are known."""
+    from pathlib import Path
+
+    from datasets.inspection import version_lines
+    from dqfd.train import check_resume, resume
+
+    if out is not None and Path(out).resolve() != Path(resume_dir).resolve():
+        raise click.ClickException(f"--out {out} and --resume {resume_dir} name different runs")
+    meta = check_resume(resume_dir, dev, preset, demos, overrides)  # the refusals first
+    for line in version_lines(meta.get("demos") if meta["config"].get("use_demos", True) else None):
+        _warn(line)
+    return resume(resume_dir, device=dev, preset=preset, demos=demos, options=overrides, **kw)
+
+
+def _train_new(preset: str | None, out: str | None, dev: Any, demos: str | None,
+               overrides: dict[str, Any], **kw: Any) -> Any:  # fmt: skip
+    """Train a new run of `preset` (dqfd) into `out` (runs/<preset>-s<seed>)."""
+    from datasets.inspection import version_lines
+    from dqfd.config import preset as make_preset
+    from dqfd.runlog import run_name
+    from dqfd.train import train as run_training
+
+    name = preset or "dqfd"
+    cfg = make_preset(name, **overrides)
+    out = out or f"runs/{run_name(name, cfg.seed)}"
+    for line in version_lines(demos if cfg.use_demos else None):
+        _warn(line)
+    return run_training(cfg, out, demos, device=dev, preset=name, **kw)
+
+
+def _report_training(result: Any) -> None:
+    """Print the verdict and the run's last line; exit 130 for a run stopped by Ctrl-C."""
+    if result.verdict is not None:
+        click.echo(result.verdict)
+    n = len(result.returns)
+    tail = f", mean return {sum(result.returns) / n:.1f} over {n} episodes" if n else ""
+    state = "interrupted" if result.interrupted else "done"
+    click.echo(
+        f"{state}: {result.updates} updates, {result.steps} steps{tail}; run in {result.run_dir}"
+    )
+    if result.interrupted:  # Ctrl-C: the checkpoint is written; exit as shells expect
+        from dqfd.runlog import RunFiles
+
+        click.echo(
+            f"interrupted: checkpoint of update {result.updates} saved in "
+            f"{RunFiles(result.run_dir).checkpoint_path}; continue with dqfd train --resume "
+            f"{result.run_dir}",
+            err=True,
+        )
+        raise SystemExit(INTERRUPTED)
 
 
 @main.command()
 @click.option("--demos", type=click.Path(dir_okay=False), help="Demo file (HDF5) to learn from.")
+@click.option("--preset", help=_preset_help())
 @click.option(
-    "--preset",
-    help="dqfd, pdd-dqn, imitation, rbs, her, adet, dqfd-no-supervised, "
-    "dqfd-no-nstep  [default: dqfd]",
-)
-@click.option(
-    "--out", type=click.Path(file_okay=False), help="Run directory  [default: runs/<preset>-<seed>]"
+    "--out",
+    type=click.Path(file_okay=False),
+    help="Run directory  [default: runs/<preset>-s<seed>]",
 )
 @click.option(
     "--resume",
@@ -864,64 +565,22 @@ def train(
     import torch
 
     from dqfd.device import resolve_device
+    from dqfd.machine import choose_threads
 
-    cores = usable_cores()
-    if threads == "auto":  # silent: a refusal below stays the one line on stderr
-        threads = auto_threads()
-    if threads > cores:  # more threads than cores only slow every update down
-        raise click.BadParameter(
-            f"{threads} is more than the {cores} CPU core{'s' * (cores != 1)} this process "
-            "may use",
-            param_hint="'--threads'",
-        )
-    torch.set_num_threads(threads)
-    overrides = {k: v for k, v in fields.items() if v is not None}
-    if bf16_alias:  # the flag before --precision existed
-        if overrides.get("precision", "bf16") != "bf16":
-            other = overrides["precision"]
-            raise click.ClickException(f"--bf16 conflicts with --precision {other}")
-        overrides["precision"] = "bf16"
+    try:  # "auto": silent, so that a refusal below stays the one line on stderr
+        torch.set_num_threads(choose_threads(threads))
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'--threads'") from None
+    overrides = _overrides(fields, bf16_alias)
     budget = _budget(hours, minutes, resume_dir, overrides)
     dev = resolve_device(device)
     if resume_dir is not None:
-        from pathlib import Path
-
-        from dqfd.train import check_resume, resume
-
-        if out is not None and Path(out).resolve() != Path(resume_dir).resolve():
-            raise click.ClickException(f"--out {out} and --resume {resume_dir} name different runs")
-        meta = check_resume(resume_dir, dev, preset, demos, overrides)  # the refusals first
-        _warn_versions(meta.get("demos") if meta["config"].get("use_demos", True) else None)
-        result = resume(resume_dir, device=dev, progress=not quiet, preset=preset, demos=demos,
-                        options=overrides, verdict=verdict)  # fmt: skip
+        result = _resume(resume_dir, out, dev, preset, demos, overrides, progress=not quiet,
+                         verdict=verdict)  # fmt: skip
     else:
-        from dqfd.config import preset as make_preset
-        from dqfd.train import train as run_training
-
-        name = preset or "dqfd"
-        cfg = make_preset(name, **overrides)
-        out = out or f"runs/{name}-{cfg.seed}"
-        _warn_versions(demos if cfg.use_demos else None)
-        result = run_training(cfg, out, demos, device=dev, preset=name, progress=not quiet,
-                              hours=budget, verdict=verdict)  # fmt: skip
-    if result.verdict is not None:
-        click.echo(result.verdict)
-    n = len(result.returns)
-    tail = f", mean return {sum(result.returns) / n:.1f} over {n} episodes" if n else ""
-    state = "interrupted" if result.interrupted else "done"
-    click.echo(
-        f"{state}: {result.updates} updates, {result.steps} steps{tail}; run in {result.run_dir}"
-    )
-    if result.interrupted:  # Ctrl-C: the checkpoint is written; exit as shells expect
-        from dqfd.runlog import RunFiles
-
-        click.echo(
-            f"interrupted: checkpoint of update {result.updates} saved in "
-            f"{RunFiles(result.run_dir).checkpoint_path}; continue with dqfd train --resume "
-            f"{result.run_dir}",
-            err=True,
-        )
-        raise SystemExit(INTERRUPTED)
+        result = _train_new(preset, out, dev, demos, overrides, progress=not quiet,
+                            hours=budget, verdict=verdict)  # fmt: skip
+    _report_training(result)
 
 
 @main.command(name="eval")
@@ -1037,13 +696,7 @@ def watch(
     the step, the action and the network's Q-values. P pauses, Enter skips to the next
     episode, Esc or closing the window stops. Nothing is written.
     """
-    from recorder.display import NoDisplayError, open_video
-
-    alternative = f"or play it without a window: dqfd eval {run_dir} --video FILE"
-    try:
-        open_video(alternative)  # first: with no screen, say so before anything is loaded
-    except NoDisplayError as e:
-        raise click.ClickException(str(e)) from None
+    _open_display(f"or play it without a window: dqfd eval {run_dir} --video FILE")
 
     import pygame
     import torch
@@ -1084,10 +737,10 @@ def merge(inputs: tuple[str, ...], out: str) -> None:
 
     for path in inputs:
         if not Path(path).is_file():
-            raise click.ClickException(f"{_shown(path)}: no such demo file")
-    _check_path("--out", out)
+            raise click.ClickException(f"{shown(path)}: no such demo file")
+    check_path("--out", out)
     if Path(out).exists():
-        raise click.ClickException(f"--out {_shown(out)}: already exists; merge writes a new file")
+        raise click.ClickException(f"--out {shown(out)}: already exists; merge writes a new file")
 
     def progress(done: int, total: int) -> None:
         raise_pending()
@@ -1095,8 +748,7 @@ def merge(inputs: tuple[str, ...], out: str) -> None:
 
     result = merge_new(inputs, out, progress=progress)
     files = f"{len(inputs)} file{'s' * (len(inputs) != 1)}"
-    click.echo(f"{_shown(out)}: merged {result.episodes} episodes of {files}")
-
+    click.echo(f"{shown(out)}: merged {result.episodes} episodes of {files}")
 
 # --- import / export -------------------------------------------------------------------------
 def _report_episode(index: int, episode: Any) -> None:
@@ -1112,23 +764,6 @@ def _note(message: str) -> None:
 
 def _imported(out: str, indices: list[int]) -> None:
     click.echo(f"{out}: imported {len(indices)} episodes (ids {indices[0]}-{indices[-1]})")
-
-
-def _shown(text: str) -> str:
-    """A path or value from the command line as a message shows it: on one line, inert."""
-    from datasets.text import escape_controls
-
-    return escape_controls(text)
-
-
-def _check_path(option: str, path: str, what: str = "demo file") -> None:
-    """Refuse, naming `option`, an output path that cannot be written (a link, a FIFO, a
-    read-only file, a name with control characters: datasets.preflight.output_problem)."""
-    from datasets.preflight import output_problem
-
-    problem = output_problem(path, what)
-    if problem is not None:
-        raise click.ClickException(f"{option} {_shown(path)}: {problem}")
 
 
 def _unchanged(kw: dict[str, Any]) -> str:
@@ -1160,7 +795,7 @@ def import_atari_head(paths: tuple[str, ...], game: str, out: str, frames: str |
     """Import Atari-HEAD trials: each PATH is a trial's label .txt, .tar.bz2 or frame folder."""
     from datasets.importers.atari_head import import_trials
 
-    _check_path("--out", out)
+    check_path("--out", out)
 
     _imported(out, import_trials(paths, game, out, frames, _note, _report_episode))
 
@@ -1176,7 +811,7 @@ def import_grand_challenge(path: str, game: str, out: str) -> None:
     and screens/), a trajectories/<game>/ folder or one <n>.txt file."""
     from datasets.importers.grand_challenge import import_trajectories
 
-    _check_path("--out", out)
+    check_path("--out", out)
 
     _imported(out, import_trajectories(path, game, out, _note, _report_episode))
 
@@ -1192,7 +827,7 @@ def import_minari_dataset(dataset_id: str, out: str, root: str | None, game: str
     """Import a local Minari dataset DATASET_ID (e.g. dqfd/breakout-human-v0)."""
     from datasets.importers.minari_io import import_minari
 
-    _check_path("--out", out)
+    check_path("--out", out)
 
     _imported(out, import_minari(dataset_id, out, root, game, _report_episode))
 

@@ -38,6 +38,12 @@ EVAL_COLUMNS = ("position", "update", "step", "game", "return", "length")
 LOCK_NAME = ".dqfd-run.lock"  # held (flock) by the process training in the directory
 
 
+def run_name(preset: str, seed: int) -> str:
+    """The default name of a run's folder: `dqfd train`'s runs/<name>, and the experiments'
+    <testbed>/<name> (which the experiment runner resumes by)."""
+    return f"{preset}-s{seed}"
+
+
 class RunFiles:
     """Where each file of a run directory is: the one place their names are spelled.
 

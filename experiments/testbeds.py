@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from dqfd.runlog import run_name
+
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "experiments" / "configs"
 RUNS = REPO / "experiments" / "runs"
@@ -70,7 +72,7 @@ def load_testbed(name_or_path: str) -> Testbed:
 
 def run_dir(root: Path, testbed: str, preset: str, seed: int) -> Path:
     """Where the run of `preset` with `seed` on `testbed` trains."""
-    return root / testbed / f"{preset}-s{seed}"
+    return root / testbed / run_name(preset, seed)
 
 
 DONE_NAME = "done.json"

@@ -412,7 +412,8 @@ class TestSignals:
         import signal
         import types
 
-        from cli import _sigterm_interrupts, raise_pending
+        from cli_support import raise_pending
+        from cli_support import sigterm_interrupts as _sigterm_interrupts
 
         with _sigterm_interrupts():
             raise_pending()  # nothing received: nothing raised

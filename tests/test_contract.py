@@ -236,7 +236,7 @@ def test_ctrl_c_while_recording_exits_130_after_saving(tmp_path: Path) -> None:
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "Traceback" not in err
-    assert f"interrupted; the episodes finished so far are in {out}" in err
+    assert f"interrupted: every episode finished before Ctrl-C is saved in {out}" in err
     assert validate(out, frames=True).ok and len(DemoFile(out).episodes) >= 1
 
 

@@ -1,0 +1,210 @@
+"""What every command of cli.py shares: one-line errors, the Ctrl-C rule, option types.
+
+An expected failure becomes `Error: <one line>` and exit 1 (`one_line_errors`); Ctrl-C (and,
+where asked, SIGTERM) one line saying what was kept and exit 130 (143) (`interrupt_exits`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import click
+
+# Exceptions that mean "bad input": reported as one line, never as a traceback.
+EXPECTED_ERRORS: tuple[type[BaseException], ...] = (
+    OSError,
+    ValueError,
+    KeyError,
+)
+
+
+INTERRUPTED = 130  # the exit status of a command stopped by Ctrl-C, as shells report it
+TERMINATED = 143  # and by SIGTERM (128 + 15), for the commands that catch it
+
+
+def _quiet_broken_pipe() -> None:
+    """The reader of stdout went away (`dqfd inspect FILE | head`): stop quietly, exit 0."""
+    import os
+    import sys
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so the final flush at exit does not fail too
+    except (OSError, ValueError):
+        pass
+    raise SystemExit(0)
+
+
+def one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Report expected failures as `Error: <message>` and exit 1, without a traceback."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        import sys
+
+        from datasets.reader import DemoFileError
+
+        try:
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                sys.stdout.flush()  # a closed pipe fails here rather than at exit
+        except click.ClickException:
+            raise
+        except BrokenPipeError:
+            _quiet_broken_pipe()
+        except (DemoFileError, *EXPECTED_ERRORS) as e:
+            from datasets.text import escape_controls
+
+            message = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise click.ClickException(escape_controls(message)) from None
+
+    return wrapper
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the command is (as Ctrl-C is), so that its clean-up runs."""
+
+
+_PENDING: list[BaseException] = []  # a signal's exception, kept until it has been raised
+
+
+def raise_pending() -> None:
+    """Raise the Ctrl-C or SIGTERM received inside `sigterm_interrupts` again: called at safe
+    points (a command's per-episode progress), since an exception raised while Python runs a
+    weakref or h5py callback is swallowed there (and not printed: `sigterm_interrupts` hides
+    a swallowed one, which this raises)."""
+    if _PENDING:
+        raise _PENDING[0]
+
+
+@contextlib.contextmanager
+def sigterm_interrupts() -> Iterator[None]:
+    """While inside, SIGTERM raises Terminated (and Ctrl-C KeyboardInterrupt) in the main
+    thread instead of ending the process at once (which would leave a temporary output
+    behind); `raise_pending` raises it again where it may have been swallowed."""
+    import signal
+    import sys
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def raise_signal(signum: int, frame: Any) -> None:
+        e = Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+        _PENDING.append(e)
+        raise e
+
+    def quiet_swallowed(unraisable: Any) -> None:  # raised again by raise_pending
+        if not (_PENDING and isinstance(unraisable.exc_value, KeyboardInterrupt)):
+            previous_hook(unraisable)
+
+    previous = {n: signal.signal(n, raise_signal) for n in (signal.SIGTERM, signal.SIGINT)}
+    previous_hook, sys.unraisablehook = sys.unraisablehook, quiet_swallowed
+    try:
+        yield
+    finally:
+        for n, handler in previous.items():
+            signal.signal(n, handler)
+        sys.unraisablehook = previous_hook
+        _PENDING.clear()
+
+
+def interrupt_exits(
+    saved: Callable[[dict[str, Any]], str], sigterm: bool = False
+) -> Callable[..., Any]:
+    """On Ctrl-C, print what `saved(kwargs)` says was kept and exit 130 (no traceback); with
+    `sigterm`, SIGTERM does the same and exits 143 (128 + its number), as shells report it."""
+
+    def decorate(fn: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(fn)
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            try:
+                try:
+                    with sigterm_interrupts() if sigterm else contextlib.nullcontext():
+                        return fn(*args, **kwargs)
+                except SystemError as e:  # raised in an h5py callback, it comes wrapped
+                    cause = e.__cause__ or e.__context__
+                    if not isinstance(cause, KeyboardInterrupt):
+                        raise
+                    raise cause from None
+            except KeyboardInterrupt as e:
+                term = isinstance(e, Terminated)
+                click.echo(f"{'terminated' if term else 'interrupted'}: {saved(kwargs)}", err=True)
+                raise SystemExit(TERMINATED if term else INTERRUPTED) from None
+
+        return wrapper
+
+    return decorate
+
+
+class FiniteRange(click.ParamType):
+    """A float from `lo` to `hi` (inclusive); NaN and infinity are refused, naming the flag."""
+
+    name = "float"
+
+    def __init__(self, lo: float, hi: float, what: str):
+        self.lo, self.hi, self.what = lo, hi, what
+
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> float:
+        import math
+
+        try:
+            x = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"{value!r} is not a number", param, ctx)
+        if not math.isfinite(x) or not self.lo <= x <= self.hi:
+            self.fail(f"{value} is not {self.what}", param, ctx)
+        return x
+
+
+class Threads(click.ParamType):
+    """`auto` (kept as the string, resolved by the command) or a whole number >= 1."""
+
+    name = "auto|N"
+
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> int | str:
+        from dqfd.machine import parse_threads
+
+        try:
+            return parse_threads(value)
+        except ValueError as e:
+            self.fail(str(e), param, ctx)
+
+
+class LazyHelp(click.Option):
+    """An option whose help text is made by `help_text()` when help is shown: the registries
+    it lists are slow to import, and `dqfd --help` stays fast."""
+
+    def __init__(self, *args: Any, help_text: Callable[[], str], **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.help_text = help_text
+
+    def get_help_record(self, ctx: click.Context) -> tuple[str, str] | None:
+        self.help = self.help_text()
+        return super().get_help_record(ctx)
+
+
+def shown(text: str) -> str:
+    """A path or value from the command line as a message shows it: on one line, inert."""
+    from datasets.text import escape_controls
+
+    return escape_controls(text)
+
+
+def check_path(option: str, path: str, what: str = "demo file") -> None:
+    """Refuse, naming `option`, an output path that cannot be written (a link, a FIFO, a
+    read-only file, a name with control characters: datasets.preflight.output_problem)."""
+    from datasets.preflight import output_problem
+
+    problem = output_problem(path, what)
+    if problem is not None:
+        raise click.ClickException(f"{option} {shown(path)}: {problem}")
