@@ -176,50 +176,6 @@ class _RecordCommand(click.Command):
             formatter.write(f"  {line}\n")
 
 
-def _speed_help() -> str:
-    """--speed's help, with the default speeds of the key maps (recorder/keys.py)."""
-    from fractions import Fraction
-
-    from recorder.keys import GYM_KEYS
-
-    def speed(x: float) -> str:
-        return f"{x:g}" if len(f"{x:g}") <= 4 else str(Fraction(x).limit_denominator(10))
-
-    slowed = []
-    for m in GYM_KEYS.values():  # a key map's reason starts with its rate: "10 steps/s: ..."
-        rate = m.why.split(":", 1)[0]
-        rate = rate if not slowed else rate.removesuffix(" steps/s")
-        slowed.append(f"{m.game} {speed(m.speed)}" + (f" ({rate})" if "steps/s" in m.why else ""))
-    return (
-        "Game speed multiplier, stored with each episode. 1 is a game's own rate (Atari: real "
-        "time, 60 frames/s = 15 steps/s). Default: 1, but keyboard play of classic control is "
-        f"slowed so that a person can react: {', '.join(slowed)}; the reasons are listed below."
-    )
-
-
-def _policy_help() -> str:
-    """--policy's help, with the games of the scripted and simulated players' registries."""
-    from recorder.human import GAMES as HUMAN_GAMES
-    from recorder.human import SKILLS
-    from recorder.scripted import GAMES
-
-    skills = "|".join(sorted(SKILLS, key=lambda s: -SKILLS[s].rt_median_s))  # slowest first
-    return (
-        f"Record a policy instead of the keyboard: random, scripted:<name> "
-        f"({', '.join(sorted(GAMES))}), human:<game>[:{skills}] (a simulated person; games "
-        f"{', '.join(sorted(HUMAN_GAMES))}; default average), or a checkpoint."
-    )
-
-
-def _check_out(out: str, settings: Any) -> None:
-    """Refuse, before anything is played, an --out that could not take the recording."""
-    from datasets.preflight import check_output
-
-    problem = check_output(out, settings)
-    if problem is not None:
-        raise click.ClickException(f"--out {shown(out)}: {problem}")
-
-
 def _load_checkpoint_policy(path: str, settings: Any) -> Any:
     try:
         from dqfd.evaluate import load_policy
@@ -228,72 +184,6 @@ def _load_checkpoint_policy(path: str, settings: Any) -> Any:
             "checkpoint policies need the trainer (dqfd/evaluate.py)"
         ) from None
     return load_policy(path, settings)
-
-
-def _record_settings(game: str, max_minutes: float, out: str) -> Any:
-    """The game's settings, once --out and the game's dependencies are known to be fine."""
-    from gymnasium import error as gym_error
-
-    from datasets.env import FRAMES_PER_SECOND, make_env, settings_for
-
-    frames = int(round(max_minutes * 60 * FRAMES_PER_SECOND))
-    settings = settings_for(game, max_episode_frames=frames)
-    _check_out(out, settings)
-    if settings.kind == "gym":
-        try:
-            make_env(settings).close()  # a missing optional dependency (Box2D) shows up here
-        except gym_error.DependencyNotInstalled as e:
-            raise click.ClickException(f"{settings.game}: {e}") from None
-    return settings
-
-
-def _record_headless(
-    settings: Any, out: str, policy: str, seed: int, rgb: bool, episodes: int | None,
-    play_minutes: float | None,
-) -> str:  # fmt: skip
-    """Record `policy` with no window; the line that sums the episodes up."""
-    from datasets.env import FRAMES_PER_SECOND, make_env
-    from recorder.headless import record_policy, resolve_policy
-
-    factory, source = resolve_policy(policy, settings, seed, _load_checkpoint_policy)
-    env = make_env(settings, keep_rgb=rgb)
-    results = record_policy(
-        settings, factory(env), out, env, episodes or (None if play_minutes else 1),
-        source, seed, rgb, echo=click.echo, play_minutes=play_minutes,
-    )  # fmt: skip
-    scores = [s for _, s, _ in results]
-    steps = sum(n for n, _, _ in results)
-    return (
-        f"mean score {sum(scores) / len(scores):g} over {len(scores)} episode(s), "
-        f"{steps} steps ({steps * settings.frame_skip / 60 / FRAMES_PER_SECOND:.1f} min)"
-    )
-
-
-def _record_window(
-    settings: Any, out: str, policy: str | None, seed: int, rgb: bool, episodes: int | None,
-    speed: float | None, zoom: int | None,
-) -> str:  # fmt: skip
-    """Record the keyboard (or `policy`, watched) in the game window; the line that sums up."""
-    import pygame
-
-    from recorder.headless import resolve_policy
-    from recorder.play import HUMAN_SOURCE, KeyboardRecorder
-
-    factory, source = None, HUMAN_SOURCE
-    if policy is not None:
-        factory, source = resolve_policy(policy, settings, seed, _load_checkpoint_policy)
-    rec = KeyboardRecorder(
-        settings, out, episodes=episodes, speed=speed, zoom=zoom, keep_rgb=rgb, seed=seed,
-        policy=factory, source=source, echo=click.echo, start_screen=factory is None,
-    )  # fmt: skip
-    try:
-        result = rec.run()
-    except pygame.error as e:
-        raise click.ClickException(
-            f"cannot open the game window ({e}); record a policy with --headless instead"
-        ) from None
-    discarded = f", {result.discarded} discarded" if result.discarded else ""
-    return f"{len(result.saved)} episode(s) saved to {out}{discarded}"
 
 
 @main.command(cls=_RecordCommand)
@@ -321,7 +211,7 @@ def _record_window(
     "--speed",
     type=FiniteRange(0.01, 100.0, "a speed from 0.01 to 100"),
     cls=LazyHelp,
-    help_text=_speed_help,
+    help_from="recorder.session:speed_help",
 )
 @click.option(
     "--zoom",
@@ -334,7 +224,7 @@ def _record_window(
     help="Reset seed of the first episode (then +1 each).",
 )
 @click.option("--rgb/--no-rgb", default=False, help="Also store the full-resolution screen.")
-@click.option("--policy", cls=LazyHelp, help_text=_policy_help)
+@click.option("--policy", cls=LazyHelp, help_from="recorder.session:policy_help")
 @click.option("--headless", is_flag=True, help="No window, full speed (needs --policy).")
 @interrupt_exits(lambda kw: f"every episode finished before Ctrl-C is saved in {kw['out']}")
 @one_line_errors
@@ -360,13 +250,23 @@ def record(
         raise click.UsageError("--play-minutes needs --headless (a window records until closed)")
     if not headless:
         _open_display()
-    settings = _record_settings(game, max_minutes, out)
+    from recorder.session import record_headless, record_settings, record_window
+
+    settings = record_settings(game, max_minutes, out)
     seed = secrets.randbelow(2**31) if seed is None else seed
     if headless:
-        assert policy is not None
-        click.echo(_record_headless(settings, out, policy, seed, rgb, episodes, play_minutes))
-    else:
-        click.echo(_record_window(settings, out, policy, seed, rgb, episodes, speed, zoom))
+        click.echo(record_headless(settings, out, str(policy), seed, rgb, episodes,
+                                   play_minutes, _load_checkpoint_policy, click.echo))  # fmt: skip
+        return
+    import pygame
+
+    try:
+        click.echo(record_window(settings, out, policy, seed, rgb, episodes, speed, zoom,
+                                 _load_checkpoint_policy, click.echo))  # fmt: skip
+    except pygame.error as e:
+        raise click.ClickException(
+            f"cannot open the game window ({e}); record a policy with --headless instead"
+        ) from None
 
 
 # --- train / eval --------------------------------------------------------------------------

@@ -181,15 +181,18 @@ class Threads(click.ParamType):
 
 
 class LazyHelp(click.Option):
-    """An option whose help text is made by `help_text()` when help is shown: the registries
-    it lists are slow to import, and `dqfd --help` stays fast."""
+    """An option whose help text `help_from()` makes when help is shown ("module:function",
+    imported then: the registries it lists are slow to import, and `dqfd --help` is not)."""
 
-    def __init__(self, *args: Any, help_text: Callable[[], str], **kwargs: Any):
+    def __init__(self, *args: Any, help_from: str, **kwargs: Any):
         super().__init__(*args, **kwargs)
-        self.help_text = help_text
+        self.help_from = help_from
 
     def get_help_record(self, ctx: click.Context) -> tuple[str, str] | None:
-        self.help = self.help_text()
+        import importlib
+
+        module, _, name = self.help_from.partition(":")
+        self.help = getattr(importlib.import_module(module), name)()
         return super().get_help_record(ctx)
 
 
