@@ -20,8 +20,10 @@ SUPERVISED_KINDS = ("margin", "cross_entropy")  # dqfd.loss.supervised_loss
 TD_KINDS = ("huber", "mse")  # dqfd.loss.td_loss
 PRECISIONS = ("auto", "fp32", "bf16")  # dqfd.precision.resolve_precision, dqfd.memory
 INITS = ("auto", "he", "torch")  # dqfd.network.resolve_init, then initialize
+AUGMENTS = ("none", "shift")  # dqfd.train.Trainer.augmenter
 FIELD_KINDS = {"supervised": SUPERVISED_KINDS, "td_loss": TD_KINDS, "init": INITS,
-               "precision": PRECISIONS}  # fmt: skip
+               "precision": PRECISIONS, "augment": AUGMENTS}  # fmt: skip
+UPDATES_PER_STEP_MAX = 64.0  # --updates-per-step above this would starve the environment
 LOSS_WEIGHTS = ("lambda_dq", "lambda_nstep", "lambda_supervised", "lambda_l2")
 # --seed of train: seeds torch.manual_seed and numpy's SeedSequence, which take any seed up to
 # here (the reset seeds of games, which files store, are bounded by cli.RESET_SEED_MAX)
@@ -41,6 +43,7 @@ class Config:
     pretrain_updates: int = 750_000  # k: updates on demo data only, before any interaction
     steps: int = 50_000_000  # environment steps of the interaction phase (200 x 250k)
     learning_starts: int = 0  # interaction steps before the first update (PDD DQN warm-up)
+    updates_per_step: float = 1.0  # R: floor(t*R) updates by step t; 0.25: 1 per 4 steps (DQN)
     seed: int = 0  # seeds the network, exploration, replay sampling and episode resets
     # --- losses: J = lambda_dq*J_DQ + lambda_nstep*J_n + lambda_supervised*J_E + l2*J_L2 ----
     n_step: int = 10  # n of the n-step return
@@ -62,6 +65,7 @@ class Config:
     eps_demo: float = 1.0  # priority bonus of demo transitions
     eps_agent: float = 0.001  # priority bonus of agent transitions
     batch_size: int = 32  # transitions per update
+    augment: str = "none"  # "shift": DrQ's random shift of sampled frames (pad 4, edge)
     frame_stack: int = 4  # frames per Atari state; vector observations are not stacked
     replay_threads: int = 1  # threads copying a batch's frames; 2 halve it on an idle machine
     # --- optimisation ----------------------------------------------------------------------
@@ -142,6 +146,11 @@ class Config:
         for name in ("explore_eps", "eval_eps"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 problems.append(f"{flag(name)} must be in [0, 1]")
+        if not 0 < self.updates_per_step <= UPDATES_PER_STEP_MAX:
+            problems.append(
+                f"{flag('updates_per_step')} must be in (0, {UPDATES_PER_STEP_MAX:g}], "
+                f"got {self.updates_per_step}"
+            )
         if not 0 <= self.demo_per_batch <= self.batch_size:
             problems.append(f"{flag('demo_per_batch')} must be in [0, --batch-size]")
         return problems
@@ -153,8 +162,12 @@ class Config:
 
     @property
     def total_updates(self) -> int:
-        """Updates of a full run: pre-training plus one per interaction step."""
-        return self.pretrain_updates + self.steps
+        """Updates of a full run: pre-training plus `interaction_updates(steps)`."""
+        return self.pretrain_updates + self.interaction_updates(self.steps)
+
+    def interaction_updates(self, steps: int) -> int:
+        """Updates due by interaction step `steps`: floor(steps * R), R = updates_per_step."""
+        return math.floor(steps * self.updates_per_step)
 
     def replace(self, **changes: Any) -> Config:
         """A copy with `changes`; unknown names are a ValueError naming them."""

@@ -20,9 +20,9 @@ The rule (every figure it uses is written into the plan, so it can be checked af
 3. **Interact for the rest.** When pre-training ends, the network is evaluated (when the run
    evaluates at all), which prices the games still due, and the interaction steps are what is
    left of the budget (less the run's time so far, from the start of `train` on, the
-   evaluations still due and `RESERVE_S`) at the calibrated cost of a step (one update and
-   one acted step). After a fifth of them (at most `REFIT_MAX`), they are fitted again at the
-   speed measured since.
+   evaluations still due and `RESERVE_S`) at the calibrated cost of a step (R =
+   updates_per_step updates and one acted step). After a fifth of them (at most `REFIT_MAX`),
+   they are fitted again at the speed measured since.
 
 Each decision is written to config.json ("plan") when it is taken and saved in every
 checkpoint; a resume continues the plan it reads and never remakes a decision already taken,
@@ -76,6 +76,7 @@ class Plan:
     measured_step_s: float = 0.0  # seconds per interaction step, measured then
     used_s: float = 0.0  # the run's time so far, every sitting (as of the last save)
     why: str = ""  # the decision in words
+    updates_per_step: float = 1.0  # the run's R: updates an interaction step costs on average
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -115,7 +116,7 @@ class Plan:
 
     def step_cost(self) -> float:
         """Seconds per interaction step: measured once fitted again, else calibrated."""
-        return self.measured_step_s or self.update_s + self.step_s
+        return self.measured_step_s or self.updates_per_step * self.update_s + self.step_s
 
     def eval_cost(self, games: int) -> float:
         return games * max(self.eval_game_s, self.eval_game_steps * self.step_s)
@@ -167,7 +168,8 @@ class Plan:
         """Fit the steps again at interaction step `steps_done`, from the speed measured
         since pre-training ended (evaluations left out)."""
         spent = used_s - self.decided_s - (self.eval_s - self.eval_s_decided)
-        calibrated = self.update_s + self.step_s  # a measurement far off it is not believed
+        # a measurement far off the calibrated cost is not believed
+        calibrated = self.updates_per_step * self.update_s + self.step_s
         self.measured_step_s = min(max(spent / steps_done, calibrated / 5), calibrated * 5)
         before = self.steps
         self.steps = steps_done + self.decide_steps(cfg, update, used_s)
@@ -190,8 +192,13 @@ class Plan:
             f"plan: pre-train until the greedy agreement on {self.holdout_states} held-out demo "
             f"states stops improving (checked every {self.check_every} updates; at least "
             f"{min(MIN_PRETRAIN, self.cap)}, at most {self.cap} updates), then interact for "
-            "the rest"
+            f"the rest{self.ratio_words()}"
         )
+
+    def ratio_words(self) -> str:
+        """How many updates each interaction step gets, said where it is not the paper's 1."""
+        r = self.updates_per_step
+        return "" if r == 1 else f" with {r:g} updates per step"
 
 
 def check_interval(cap: int) -> int:
@@ -206,7 +213,7 @@ def fmt_hours(seconds: float) -> str:
 
 def long_run_line(cfg: Config, update_s: float, step_s: float) -> str | None:
     """The warning a run without --hours prints when its schedule takes over 12 hours here."""
-    total = cfg.pretrain_updates * update_s + cfg.steps * (update_s + step_s)
+    total = cfg.total_updates * update_s + cfg.steps * step_s
     if total <= LONG_RUN_S:
         return None
     return (

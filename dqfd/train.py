@@ -1,5 +1,7 @@
-"""The training loop: pre-training on demos, then epsilon-greedy interaction with one update per
-environment step, with checkpoints that resume bit for bit on CPU.
+"""The training loop: pre-training on demos, then epsilon-greedy interaction with
+`updates_per_step` updates per environment step (the paper's one; floor(t*R) by step t), with
+checkpoints that resume bit for bit on CPU. With `augment="shift"` every sampled state is
+randomly shifted (dqfd/augment.py) before the update.
 
 Beta of the importance weights rises linearly from `beta0` to 1 over all updates of the run
 (pre-training plus interaction); a resume that extends `steps` continues it linearly from its
@@ -44,7 +46,7 @@ from dqfd.checkpoint import (
     save_checkpoint,
     save_model,
 )
-from dqfd.config import Config
+from dqfd.config import AUGMENTS, Config
 from dqfd.holdout import agreement, split_demos, stacked_states
 from dqfd.loss import BATCH_TERMS, LOSS_TERMS
 from dqfd.machine import machine_record
@@ -193,6 +195,9 @@ class Trainer:
                     "allocated (not enough memory); choose a smaller one"
                 ) from None
         self.agent = Agent(cfg, state_shape(obs_shape, stack), self.env.action_space.n, device)
+        self.augment_rng = np.random.default_rng([cfg.seed, 5])  # the shifts' draws
+        self.augment = augmenter(cfg, self.frames, self.augment_rng)
+        self.saved_at = 0  # the update of the last checkpoint
         self.stack = FrameStack(stack)
         self.steps = 0
         self.episodes = 0
@@ -234,7 +239,7 @@ class Trainer:
     @property
     def position(self) -> int:
         """The evaluation schedule's x: updates while pre-training, then pretrain_updates plus
-        interaction steps (equal to the update count for DQfD, one update per step)."""
+        interaction steps (the update count too at the paper's one update per step)."""
         return self.updates if self.steps == 0 else self.cfg.pretrain_updates + self.steps
 
     def beta(self) -> float:
@@ -267,6 +272,8 @@ class Trainer:
         batch = self.replay.sample(
             cfg.batch_size, self.beta(), demo_count=cfg.demo_per_batch if mixed else None
         )
+        if self.augment is not None:
+            batch = self.augment(batch)
         td, parts = self.agent.update(batch)
         if not np.isfinite(td).all():  # stop before a diverged state reaches a checkpoint
             raise CheckpointError(
@@ -284,8 +291,6 @@ class Trainer:
                 w[k] = w[k] + parts[k]
         if self.updates % cfg.log_every == 0:
             self.log_row()
-        if cfg.checkpoint_every and self.updates % cfg.checkpoint_every == 0:
-            self.save_checkpoint()
 
     def log_row(self) -> None:
         w = self.window
@@ -444,8 +449,10 @@ class Trainer:
             )  # fmt: skip
             self.episodes += 1
             self.ep_seed = None
-        if self.ready_to_learn():
-            self.learn()
+        if self.ready_to_learn():  # the updates due at this step (a warm-up's are not made up)
+            due = self.cfg.interaction_updates(self.steps)
+            for _ in range(due - self.cfg.interaction_updates(self.steps - 1)):
+                self.learn()
 
     def replay_running_episode(self) -> None:
         """Rebuild the environment and frame stack of a checkpoint taken mid-episode."""
@@ -479,8 +486,13 @@ class Trainer:
         return self.stop_requested
 
     def after_iteration(self) -> None:
+        """The end of a loop iteration (an update, or a step and its updates): the evaluation
+        and the checkpoint when due, so that a checkpoint never falls inside an iteration."""
         if self.eval_due():
             self.evaluate_now()
+        every = self.cfg.checkpoint_every
+        if every and self.updates // every > self.saved_at // every:
+            self.save_checkpoint()
         if self.hook is not None:
             self.hook(self)
         if (self.updates + self.steps) % 25 == 0:
@@ -500,6 +512,7 @@ class Trainer:
             "beta_start": list(self.beta_start),
             "last_eval": self.last_eval,
             "best_eval": self.best_eval,
+            "augment_rng": self.augment_rng.bit_generator.state,
             "plan": None
             if self.plan is None
             else {**self.plan.to_dict(), "used_s": self.clock.used()},  # fmt: skip
@@ -510,6 +523,7 @@ class Trainer:
         save_checkpoint(self.run.checkpoint_path, self.cfg.to_dict(), self.settings.to_json(),
                         self.agent.state_dict(), self.replay.state_dict(), self.trainer_state(),
                         self.updates)  # fmt: skip
+        self.saved_at = self.updates
         self.save_model()
         self.run.flush()
 
@@ -534,11 +548,34 @@ class Trainer:
         self.beta_start = (int(u0), float(b0))
         self.last_eval = t.get("last_eval")
         self.best_eval = t.get("best_eval")
+        self.saved_at = self.updates
+        if "augment_rng" in t:
+            self.augment_rng.bit_generator.state = t["augment_rng"]
         if t.get("plan") is not None:
             self.plan = Plan.from_dict(t["plan"])
             self.clock = Clock(self.plan.used_s)
         torch.set_rng_state(data["torch_rng"])
         self.replay_running_episode()
+
+
+def augmenter(
+    cfg: Config, frames: bool, rng: np.random.Generator
+) -> Callable[[Any], Any] | None:
+    """What `cfg.augment` does to each sampled batch (None: nothing); ValueError on a kind
+    this does not know, or a shift of observations that are not frames."""
+    from dqfd.augment import shift_batch
+
+    match cfg.augment:
+        case "none":
+            return None
+        case "shift":
+            if not frames:
+                raise ValueError(
+                    "--augment shift shifts frames; this environment's observations are vectors"
+                )
+            return lambda batch: shift_batch(batch, rng)
+        case other:
+            raise ValueError(f"unknown augment {other!r}; known: {', '.join(AUGMENTS)}")
 
 
 def _meta(cfg: Config, settings: EnvSettings, demos: str | None, preset: str) -> dict[str, Any]:
@@ -818,7 +855,8 @@ def start_plan(
     actions = trainer.holdout[1]
     plan = Plan(budget_s=hours * 3600.0, holdout_states=len(actions),
                 majority=float(np.bincount(actions).max() / len(actions)),
-                final_eval=bool(cfg.eval_every or verdict))  # fmt: skip
+                final_eval=bool(cfg.eval_every or verdict),
+                updates_per_step=cfg.updates_per_step)  # fmt: skip
     trainer.plan = plan
     plan.agreement.append([trainer.updates, agreement(trainer.agent, *trainer.holdout)])
     update_s, step_s, check_s = measure_speeds(trainer)
