@@ -56,6 +56,14 @@ def machine() -> str:
 
 
 def make_batch(batch_size: int) -> tuple[object, str]:
+    """One minibatch of `make_replay`'s buffer, and where its frames came from."""
+    rb, source = make_replay()
+    return rb.sample(batch_size, 0.6), source
+
+
+def make_replay() -> tuple[object, str]:
+    """A prioritized replay of Atari frames (the sample demos, else random frames), and where
+    its frames came from."""
     from dqfd.replay import PrioritizedReplay
 
     rb = PrioritizedReplay(1000, (84, 84), np.dtype(np.uint8), 4, 10, 0.99, 0.4, seed=0)
@@ -84,7 +92,7 @@ def make_batch(batch_size: int) -> tuple[object, str]:
         ]
         source = "random frames through PrioritizedReplay"
     rb.add_demos(episodes)
-    return rb.sample(batch_size, 0.6), source
+    return rb, source
 
 
 class AutocastAgent(Agent):

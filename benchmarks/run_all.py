@@ -33,6 +33,7 @@ BENCHMARKS: dict[str, tuple[str, list[str], list[str]]] = {
     "env": ("bench_env", [], ["--steps", "300", "--rounds", "2"]),
     "replay": ("bench_replay", [], ["--capacity", "100000", "--iters", "300", "--warmup", "50"]),
     "learner": ("bench_learner", [], ["--iters", "5", "--warmup", "1"]),
+    "augment": ("bench_augment", [], ["--iters", "5", "--warmup", "1"]),
     "train": ("bench_train", [], ["--rounds", "1", "--updates", "20", "60", "--steps", "20",
                                   "60", "--parts-iters", "10"]),
     "load": ("bench_load", [], ["--transitions", "20000", "--rounds", "1"]),

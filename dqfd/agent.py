@@ -141,7 +141,9 @@ class Agent:
             q = self.work(self._states([batch.obs])).float()
             return {"q": q, "next_online": None, "next_target": None,
                     "n_next_online": None, "n_next_target": None}  # fmt: skip
-        states = self._states([batch.obs, batch.next_obs, batch.n_next_obs])
+        stacked = getattr(batch, "stacked", None)
+        parts = [batch.obs, batch.next_obs, batch.n_next_obs] if stacked is None else [stacked]
+        states = self._states(parts)
         q = self.work(states[:b]).float()
         with torch.no_grad():
             nxt = states[b:]

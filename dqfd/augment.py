@@ -97,4 +97,5 @@ def shift_batch(batch: Any, rng: np.random.Generator, pad: int = SHIFT_PAD) -> A
     parts = (batch.obs, batch.next_obs, batch.n_next_obs)
     b = len(batch.obs)
     out = shift_states(parts, draw_offsets(rng, 3 * b, pad), pad)
-    return dataclasses.replace(batch, obs=out[:b], next_obs=out[b : 2 * b], n_next_obs=out[2 * b :])
+    return dataclasses.replace(batch, obs=out[:b], next_obs=out[b : 2 * b], n_next_obs=out[2 * b :],
+                               stacked=out)  # fmt: skip

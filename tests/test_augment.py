@@ -73,15 +73,18 @@ def frame_batch(b: int = 6) -> Batch:
 
 def test_a_batch_shifts_its_three_states_independently_and_keeps_the_rest():
     batch = frame_batch()
-    before = {k: v.copy() for k, v in vars(batch).items()}
+    before = {k: v.copy() for k, v in vars(batch).items() if v is not None}
     out = shift_batch(batch, np.random.default_rng(3))
     offsets = draw_offsets(np.random.default_rng(3), 18)  # the draws shift_batch makes
     for k, part in enumerate(("obs", "next_obs", "n_next_obs")):
         expected = shift_reference(getattr(batch, part), offsets[6 * k : 6 * (k + 1)])
         assert np.array_equal(getattr(out, part), expected)
     assert not np.array_equal(offsets[:6], offsets[6:12])  # s_t and s_t+1 shift apart
-    for name, value in vars(batch).items():  # the sampled batch itself is left as it was
-        assert np.array_equal(value, before[name])
+    # one block in the learner's order, which it passes without another copy
+    assert np.array_equal(out.stacked, np.concatenate([out.obs, out.next_obs, out.n_next_obs]))
+    assert np.shares_memory(out.stacked, out.obs) and np.shares_memory(out.stacked, out.n_next_obs)
+    for name, value in before.items():  # the sampled batch itself is left as it was
+        assert np.array_equal(getattr(batch, name), value)
     for name in ("actions", "rewards", "discounts", "n_returns", "is_demo", "weights", "indices"):
         assert getattr(out, name) is getattr(batch, name)
 
@@ -147,3 +150,14 @@ def test_shifted_updates_change_the_learning_not_the_buffer_and_resume_exactly(t
     assert strip(rows(tmp_path / "cut" / "metrics.csv")) == strip(
         rows(tmp_path / "full" / "metrics.csv")
     )
+
+
+def test_the_cost_benchmark_runs_and_states_its_bar(monkeypatch, capsys):
+    from benchmarks import bench_augment
+
+    monkeypatch.setattr("sys.argv", ["bench_augment", "--iters", "2", "--warmup", "0",
+                                     "--precision", "fp32"])  # fmt: skip
+    bench_augment.main()
+    out = capsys.readouterr().out
+    assert "| shift alone |" in out and "machine: " in out
+    assert "headline: --augment shift costs" in out and "the 5% bar" in out
