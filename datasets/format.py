@@ -113,6 +113,28 @@ class Episode:
         return float(np.sum(self.rewards, dtype=np.float64))
 
 
+
+@dataclass(frozen=True)
+class EpisodeInfo:
+    """An episode's attributes (EPISODE_ATTRS) as a reader gets them, without its frames
+    (`DemoFile.episodes`)."""
+
+    index: int
+    name: str
+    length: int
+    score: float
+    seed: int
+    source: str
+    end_reason: str
+    start_time: str
+    duration_s: float
+    speed: float
+    settings: EnvSettings
+    meta: dict[str, Any]
+    has_rgb: bool
+    # values of EPISODE_ATTRS fields this class does not declare, by name (`record_value`)
+    extra: dict[str, Any] = field(default_factory=dict)
+
 # --- the episode schema ------------------------------------------------------------------------
 # One table of what every episode group holds: its attributes (EPISODE_ATTRS) and its per-step
 # columns (STEP_COLUMNS). The writer, the reader, both validation passes, the summary and the
@@ -158,8 +180,8 @@ def is_time(value: Any) -> bool:
 
 def is_source(src: str) -> bool:
     """human-keyboard, or a prefix ending in ":" and a name after it."""
-    prefixed = [p for p in SOURCE_PREFIXES if p.endswith(":")]
-    return src == "human-keyboard" or any(src.startswith(p) and len(src) > len(p) for p in prefixed)
+    return src == "human-keyboard" or any(src.startswith(p) and len(src) > len(p)
+                                          for p in SOURCE_PREFIXES if p.endswith(":"))  # fmt: skip
 
 
 def parse_meta(stored: str) -> dict[str, Any]:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +18,7 @@ from datasets.format import (
     FORMAT,
     READABLE_VERSIONS,
     Episode,
+    EpisodeInfo,
     attr_text,
     episode_datasets,
     has_checksums,
@@ -38,28 +38,6 @@ class DemoFileError(Exception):
 
     def __str__(self) -> str:
         return escape_controls(super().__str__())
-
-
-@dataclass(frozen=True)
-class EpisodeInfo:
-    """An episode's attributes (datasets/format.py's EPISODE_ATTRS), read without touching its
-    frames."""
-
-    index: int
-    name: str
-    length: int
-    score: float
-    seed: int
-    source: str
-    end_reason: str
-    start_time: str
-    duration_s: float
-    speed: float
-    settings: EnvSettings
-    meta: dict[str, Any]
-    has_rgb: bool
-    # values of EPISODE_ATTRS fields this class does not declare, by name (`record_value`)
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def _shown(value: Any) -> str:

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from datasets.format import EPISODE_ATTRS, FORMAT_VERSION, record_value
-from datasets.reader import DemoFile, EpisodeInfo
+from datasets.format import EPISODE_ATTRS, FORMAT_VERSION, EpisodeInfo, record_value
+from datasets.reader import DemoFile
 from datasets.text import escape_controls
 from datasets.validate import Report
 

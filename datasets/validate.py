@@ -325,9 +325,9 @@ class _Screen:
         suffix = name[len(EPISODE_PREFIX) :]
         if not suffix.isdigit() or str(int(suffix)) != suffix:
             return False
-        if any(attr.name not in a or attr.problem(a[attr.name]) is not None
-               for attr in EPISODE_ATTRS):  # fmt: skip
-            return False  # a missing optional one: a warning
+        for attr in EPISODE_ATTRS:
+            if attr.name not in a or attr.problem(a[attr.name]) is not None:
+                return False  # a missing optional one: a warning
         settings, n = a["settings"], a["length"]
         if settings not in self.settings_ok:
             self.settings_ok[settings] = not self.c.settings_differ(settings)

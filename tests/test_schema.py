@@ -23,12 +23,13 @@ from datasets.format import (
     STEP_COLUMNS,
     Episode,
     EpisodeAttr,
+    EpisodeInfo,
     parse_meta,
     record_value,
     string_rule,
 )
 from datasets.index import rebuild_index
-from datasets.reader import DemoFile, EpisodeInfo
+from datasets.reader import DemoFile
 from datasets.validate import validate
 from datasets.writer import DemoWriter
 
@@ -119,9 +120,10 @@ PLAYER = EpisodeAttr("player", "str", False, string_rule(lambda v: None), "",
 @pytest.fixture
 def player_field(monkeypatch):
     """EPISODE_ATTRS with one more field, `player`, in every module that loops over it."""
-    extended = (*EPISODE_ATTRS, PLAYER)
+    original = fmt.EPISODE_ATTRS  # (this module's name for it is patched too, in the loop)
+    extended = (*original, PLAYER)
     for module in list(sys.modules.values()):
-        if getattr(module, "EPISODE_ATTRS", None) is EPISODE_ATTRS:
+        if getattr(module, "EPISODE_ATTRS", None) is original:
             monkeypatch.setattr(module, "EPISODE_ATTRS", extended)
     assert fmt.EPISODE_ATTRS is extended
     return PLAYER
