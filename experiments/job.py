@@ -26,10 +26,13 @@ class RunInterrupted(Exception):
 
 def job_config(spec: dict[str, Any]) -> Any:
     """The run's `Config`: the testbed's overrides are the budget every preset gets alike, under
-    what defines the preset (`dqfd.config.preset`'s rule), and the seed on top."""
+    what defines the preset (`dqfd.config.preset`'s rule), and a variant's changes and the seed
+    on top."""
     from dqfd.config import preset
 
-    cfg = preset(spec["preset"], budget=spec.get("overrides", {}), seed=int(spec["seed"]))
+    base = spec.get("base", spec["preset"])
+    changes = {**spec.get("changes", {}), "seed": int(spec["seed"])}
+    cfg = preset(base, budget=spec.get("overrides", {}), **changes)
     if not cfg.use_demos:  # PDD DQN: the environment is named, no demo file is read
         cfg = cfg.replace(game=spec["game"])
     return cfg

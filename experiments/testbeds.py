@@ -18,6 +18,7 @@ from typing import Any
 
 from dqfd.runlog import run_name
 
+BUDGET_KEYS = ("pretrain_updates", "steps")  # what --scale multiplies
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "experiments" / "configs"
 RUNS = REPO / "experiments" / "runs"
@@ -32,9 +33,12 @@ class Testbed:
     game: str
     demos: str  # relative to the repository root
     record: list[str]  # `dqfd record` arguments that make the demo file
-    presets: list[str]
+    presets: list[str]  # preset names, or names of `variants`
     seeds: list[int]
     overrides: dict[str, Any] = field(default_factory=dict)
+    # a variant: a named preset with config overrides on top of the budget and the preset,
+    # e.g. {"dqfd-shift": {"preset": "dqfd", "augment": "shift"}}
+    variants: dict[str, dict[str, Any]] = field(default_factory=dict)
     eval_episodes: int = 10
     eval_max_steps: int | None = None
     first_steps: int = 1000  # "return over the first N steps" of the tables
@@ -47,12 +51,25 @@ class Testbed:
         """The same testbed with every budget (pre-training and steps) times `scale`."""
         if scale == 1.0:
             return self
-        o = dict(self.overrides)
-        for k in ("pretrain_updates", "steps"):
-            if k in o:
-                o[k] = max(1, int(round(o[k] * scale)))
+
+        def budget(o: dict[str, Any]) -> dict[str, Any]:
+            return {k: max(1, int(round(v * scale))) if k in BUDGET_KEYS else v
+                    for k, v in o.items()}  # fmt: skip
+
+        variants = {name: budget(v) for name, v in self.variants.items()}
         first = max(1, int(round(self.first_steps * scale)))
-        return Testbed(**{**self.__dict__, "overrides": o, "first_steps": first})
+        return Testbed(**{**self.__dict__, "overrides": budget(self.overrides),
+                          "variants": variants, "first_steps": first})  # fmt: skip
+
+    def problems(self) -> list[str]:
+        """Every preset name that is neither a preset nor a variant of one."""
+        from dqfd.config import PRESETS
+
+        out = [f"preset {p!r} is neither a preset ({', '.join(PRESETS)}) nor a variant"
+               for p in self.presets if p not in PRESETS and p not in self.variants]  # fmt: skip
+        out += [f"variant {name!r}: its preset {v.get('preset')!r} is not a preset"
+                for name, v in self.variants.items() if v.get("preset") not in PRESETS]  # fmt: skip
+        return out
 
 
 def load_testbed(name_or_path: str) -> Testbed:
@@ -65,9 +82,12 @@ def load_testbed(name_or_path: str) -> Testbed:
         raise ValueError(f"{p}: no such testbed config (known: {known})")
     try:
         data = json.loads(p.read_text())
-        return Testbed(**data)
+        tb = Testbed(**data)
     except (json.JSONDecodeError, TypeError) as e:
         raise ValueError(f"{p}: not a valid testbed config: {e}") from None
+    if tb.problems():
+        raise ValueError(f"{p}: {tb.problems()[0]}")
+    return tb
 
 
 def run_dir(root: Path, testbed: str, preset: str, seed: int) -> Path:
@@ -103,9 +123,13 @@ class Job:
     resume: bool = False  # continue from the checkpoint in `out`
 
     def spec(self) -> dict[str, Any]:
-        """What `experiments.job` needs to train and evaluate this run."""
+        """What `experiments.job` needs to train and evaluate this run (`preset` names it;
+        a variant's `base` preset and `changes` make its config)."""
+        variant = dict(self.testbed.variants.get(self.preset, {}))
         return {
             "preset": self.preset,
+            "base": variant.pop("preset", self.preset),
+            "changes": variant,
             "seed": self.seed,
             "game": self.testbed.game,
             "demos": str(self.testbed.demo_path),

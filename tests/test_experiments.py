@@ -324,3 +324,40 @@ def test_finished_runs_on_other_demonstrations_are_refused(tmp_path: Path) -> No
     write_synthetic(demo, [synthetic_episode(5, seed=0, rewards=[2, 0, 0, 0, 0])])
     with pytest.raises(ValueError, match="trained on other demonstrations"):
         run.check_finished_runs(tb, tmp_path / "runs")
+
+
+def test_a_variant_is_a_preset_with_changes_on_top_and_scales_with_the_budget(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    from experiments.job import job_config
+    from experiments.testbeds import Job, Testbed
+
+    variants = {"dqfd-r0.25": {"preset": "dqfd", "updates_per_step": 0.25, "steps": 800},
+                "imitation-shift": {"preset": "imitation", "augment": "shift"}}
+    tb = Testbed(name="v", title="v", game="pong", demos="d.h5", record=[],
+                 presets=["dqfd", "dqfd-r0.25", "imitation-shift"], seeds=[0, 1],
+                 overrides={"pretrain_updates": 100, "steps": 200, "lr": 0.001},
+                 variants=variants)  # fmt: skip
+    assert tb.problems() == []
+    cfg = {p: job_config(Job(tb, p, 1, tmp_path / p).spec()) for p in tb.presets}
+    assert (cfg["dqfd"].steps, cfg["dqfd"].updates_per_step, cfg["dqfd"].augment) == (
+        200, 1.0, "none")
+    r = cfg["dqfd-r0.25"]  # the variant's steps over the budget's: the same 300 updates
+    assert (r.steps, r.updates_per_step, r.lr, r.seed) == (800, 0.25, 0.001, 1)
+    assert r.total_updates == cfg["dqfd"].total_updates == 300
+    shifted = cfg["imitation-shift"]  # what defines the base preset stays (no interaction)
+    assert (shifted.steps, shifted.augment, shifted.supervised) == (0, "shift", "cross_entropy")
+    small = tb.scaled(0.5)
+    assert small.variants["dqfd-r0.25"]["steps"] == 400 and small.overrides["steps"] == 100
+    assert job_config(Job(small, "dqfd-r0.25", 0, tmp_path).spec()).total_updates == 150
+
+    bad = Testbed(**{**tb.__dict__, "presets": ["dqfd", "dqfd-typo"]})
+    assert bad.problems() == [
+        "preset 'dqfd-typo' is neither a preset (dqfd, pdd-dqn, imitation, rbs, her, adet, "
+        "dqfd-no-supervised, dqfd-no-nstep) nor a variant"
+    ]
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({**bad.__dict__, "variants": {"x": {"preset": "nope"}}}))
+    assert run.main([str(path)]) == 1
+    err = capsys.readouterr().err
+    assert "dqfd-typo" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
