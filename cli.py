@@ -8,7 +8,6 @@ one-line errors, the Ctrl-C rule, the option types).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
 import click
@@ -20,6 +19,7 @@ from cli_support import (
     LazyHelp,
     Threads,
     check_path,
+    config_options,
     interrupt_exits,
     one_line_errors,
     raise_pending,
@@ -270,29 +270,6 @@ def record(
 
 
 # --- train / eval --------------------------------------------------------------------------
-def _config_options(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """One flag per Config field (`--lambda-nstep`, `--dueling/--no-dueling`, ...), unset
-    by default so that a preset's values stay unless a flag is given."""
-    import dataclasses
-    import math
-
-    from dqfd.config import FIELD_TYPES, Config, field_help
-
-    defaults, helps = Config(), field_help()
-    for f in reversed(dataclasses.fields(Config)):
-        flag = "--" + f.name.replace("_", "-")
-        kind = FIELD_TYPES[f.name]
-        help_text = f"{helps.get(f.name, '')}  [dqfd default: {getattr(defaults, f.name)!r}]"
-        if kind is bool:
-            decl = f"{flag}/--no-{f.name.replace('_', '-')}"
-            fn = click.option(decl, f.name, default=None, help=help_text)(fn)
-        else:
-            finite = FiniteRange(-math.inf, math.inf, "a finite number")
-            ptype = finite if kind is float else kind
-            fn = click.option(flag, f.name, type=ptype, default=None, help=help_text)(fn)
-    return fn
-
-
 def _budget(
     hours: float | None, minutes: float | None, resume_dir: str | None, overrides: dict[str, Any]
 ) -> float | None:
@@ -334,60 +311,6 @@ def _overrides(fields: dict[str, Any], bf16_alias: bool) -> dict[str, Any]:
             raise click.ClickException(f"--bf16 conflicts with --precision {other}")
         overrides["precision"] = "bf16"
     return overrides
-
-
-def _resume(resume_dir: str, out: str | None, dev: Any, preset: str | None, demos: str | None,
-            overrides: dict[str, Any], **kw: Any) -> Any:  # fmt: skip
-    """Continue the run in `resume_dir`, once its refusals are known."""
-    from pathlib import Path
-
-    from datasets.inspection import version_lines
-    from dqfd.train import check_resume, resume
-
-    if out is not None and Path(out).resolve() != Path(resume_dir).resolve():
-        raise click.ClickException(f"--out {out} and --resume {resume_dir} name different runs")
-    meta = check_resume(resume_dir, dev, preset, demos, overrides)  # the refusals first
-    for line in version_lines(meta.get("demos") if meta["config"].get("use_demos", True) else None):
-        _warn(line)
-    return resume(resume_dir, device=dev, preset=preset, demos=demos, options=overrides, **kw)
-
-
-def _train_new(preset: str | None, out: str | None, dev: Any, demos: str | None,
-               overrides: dict[str, Any], **kw: Any) -> Any:  # fmt: skip
-    """Train a new run of `preset` (dqfd) into `out` (runs/<preset>-s<seed>)."""
-    from datasets.inspection import version_lines
-    from dqfd.config import preset as make_preset
-    from dqfd.runlog import run_name
-    from dqfd.train import train as run_training
-
-    name = preset or "dqfd"
-    cfg = make_preset(name, **overrides)
-    out = out or f"runs/{run_name(name, cfg.seed)}"
-    for line in version_lines(demos if cfg.use_demos else None):
-        _warn(line)
-    return run_training(cfg, out, demos, device=dev, preset=name, **kw)
-
-
-def _report_training(result: Any) -> None:
-    """Print the verdict and the run's last line; exit 130 for a run stopped by Ctrl-C."""
-    if result.verdict is not None:
-        click.echo(result.verdict)
-    n = len(result.returns)
-    tail = f", mean return {sum(result.returns) / n:.1f} over {n} episodes" if n else ""
-    state = "interrupted" if result.interrupted else "done"
-    click.echo(
-        f"{state}: {result.updates} updates, {result.steps} steps{tail}; run in {result.run_dir}"
-    )
-    if result.interrupted:  # Ctrl-C: the checkpoint is written; exit as shells expect
-        from dqfd.runlog import RunFiles
-
-        click.echo(
-            f"interrupted: checkpoint of update {result.updates} saved in "
-            f"{RunFiles(result.run_dir).checkpoint_path}; continue with dqfd train --resume "
-            f"{result.run_dir}",
-            err=True,
-        )
-        raise SystemExit(INTERRUPTED)
 
 
 @main.command()
@@ -434,7 +357,7 @@ def _report_training(result: Any) -> None:
     help="End a run on demos with greedy games (whole, unless --eval-max-steps cuts them) "
     "against the demonstrator's scores in the demo file.",
 )
-@_config_options
+@config_options
 @interrupt_exits(
     lambda kw: "stopped before a checkpoint was written; the run's last checkpoint, if any, "
     "is kept"
@@ -475,12 +398,22 @@ def train(
     budget = _budget(hours, minutes, resume_dir, overrides)
     dev = resolve_device(device)
     if resume_dir is not None:
-        result = _resume(resume_dir, out, dev, preset, demos, overrides, progress=not quiet,
-                         verdict=verdict)  # fmt: skip
+        from dqfd.launch import resume_run
+
+        result = resume_run(resume_dir, out, dev, preset, demos, overrides, _warn,
+                            progress=not quiet, verdict=verdict)  # fmt: skip
     else:
-        result = _train_new(preset, out, dev, demos, overrides, progress=not quiet,
-                            hours=budget, verdict=verdict)  # fmt: skip
-    _report_training(result)
+        from dqfd.launch import train_new
+
+        result = train_new(preset, out, dev, demos, overrides, _warn, progress=not quiet,
+                           hours=budget, verdict=verdict)  # fmt: skip
+    from dqfd.launch import interrupted_line, result_lines
+
+    for line in result_lines(result):
+        click.echo(line)
+    if result.interrupted:  # Ctrl-C: the checkpoint is written; exit as shells expect
+        click.echo(interrupted_line(result), err=True)
+        raise SystemExit(INTERRUPTED)
 
 
 @main.command(name="eval")
@@ -516,38 +449,14 @@ def eval_command(
     """Play EPISODES episodes of a trained run (RUN_DIR, model.pt, model-best.pt or
     checkpoint.pt), then the verdict against the demonstrator (the run's demo file, or
     --against FILE)."""
-    from pathlib import Path
-
-    from datasets.reader import DemoFileError
-    from dqfd.device import resolve_device
-    from dqfd.evaluate import evaluate, load_network, run_demo_file
-    from dqfd.verdict import Verdict, cut_games, demo_scores
-
-    demos = against or run_demo_file(checkpoint)
-    scores = None
-    if demos is not None and (against is not None or Path(demos).exists()):
-        settings = load_network(checkpoint)[2]
-        try:  # before any game is played
-            scores = demo_scores(demos, settings)
-        except (ValueError, OSError, DemoFileError) as e:
-            if against is None:
-                raise
-            raise click.ClickException(f"--against: {e}") from None
+    from dqfd.launch import evaluate_run
 
     def show(k: int, score: float, length: int) -> None:
         click.echo(f"  episode {k + 1}/{episodes}: {score:g} points, {length} steps", err=True)
 
-    r = evaluate(checkpoint, episodes, eps, video, seed, resolve_device(device), max_steps, show)
-    click.echo(
-        f"{checkpoint}: {episodes} episodes, mean {r.mean:.1f}, std {r.std:.1f}, "
-        f"best {r.best:g} (eps {r.eps:g})"
-    )
-    if scores is not None:
-        click.echo(Verdict(scores, r.scores, cut_games(r.lengths, max_steps)).text())
-    elif demos is not None:
-        click.echo(f"no verdict: the run's demo file {demos} is missing; give --against FILE")
-    if video:
-        click.echo(f"video: {video}")
+    lines = evaluate_run(checkpoint, episodes, eps, video, seed, device, max_steps, against, show)
+    for line in lines:
+        click.echo(line)
 
 
 # --- watch ---------------------------------------------------------------------------------

@@ -196,6 +196,29 @@ class LazyHelp(click.Option):
         return super().get_help_record(ctx)
 
 
+def config_options(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """One flag per Config field (`--lambda-nstep`, `--dueling/--no-dueling`, ...), unset
+    by default so that a preset's values stay unless a flag is given."""
+    import dataclasses
+    import math
+
+    from dqfd.config import FIELD_TYPES, Config, field_help
+
+    defaults, helps = Config(), field_help()
+    for f in reversed(dataclasses.fields(Config)):
+        flag = "--" + f.name.replace("_", "-")
+        kind = FIELD_TYPES[f.name]
+        help_text = f"{helps.get(f.name, '')}  [dqfd default: {getattr(defaults, f.name)!r}]"
+        if kind is bool:
+            decl = f"{flag}/--no-{f.name.replace('_', '-')}"
+            fn = click.option(decl, f.name, default=None, help=help_text)(fn)
+        else:
+            finite = FiniteRange(-math.inf, math.inf, "a finite number")
+            ptype = finite if kind is float else kind
+            fn = click.option(flag, f.name, type=ptype, default=None, help=help_text)(fn)
+    return fn
+
+
 def shown(text: str) -> str:
     """A path or value from the command line as a message shows it: on one line, inert."""
     from datasets.text import escape_controls
