@@ -113,7 +113,6 @@ class Episode:
         return float(np.sum(self.rewards, dtype=np.float64))
 
 
-
 @dataclass(frozen=True)
 class EpisodeInfo:
     """An episode's attributes (EPISODE_ATTRS) as a reader gets them, without its frames
@@ -134,6 +133,7 @@ class EpisodeInfo:
     has_rgb: bool
     # values of EPISODE_ATTRS fields this class does not declare, by name (`record_value`)
     extra: dict[str, Any] = field(default_factory=dict)
+
 
 # --- the episode schema ------------------------------------------------------------------------
 # One table of what every episode group holds: its attributes (EPISODE_ATTRS) and its per-step
@@ -326,14 +326,6 @@ EPISODE_ATTRS: tuple[EpisodeAttr, ...] = (
                 "recorder writes is below", encode=encode_meta,
                 decode=lambda value: parse_meta(attr_text(value)), summary_key=None),
 )  # fmt: skip
-
-
-def episode_attr(name: str) -> EpisodeAttr:
-    """The row of EPISODE_ATTRS named `name` (KeyError if none)."""
-    for attr in EPISODE_ATTRS:
-        if attr.name == name:
-            return attr
-    raise KeyError(name)
 
 
 def record_value(record: Any, attr: EpisodeAttr) -> Any:

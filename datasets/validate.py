@@ -43,7 +43,6 @@ from datasets.format import (
     RGB_DTYPE,
     STEP_FIELDS,
     VECTOR_OBS_DTYPE,
-    episode_attr,
     is_integer,
     parse_settings,
 )
@@ -194,16 +193,6 @@ def _first(mask: np.ndarray) -> int:
 
 def _attr(value: Any) -> Any:
     return value.decode() if isinstance(value, bytes) else value
-
-
-def settings_problem(text: Any, settings: EnvSettings) -> str | None:
-    """What is wrong with an episode's `settings` (as stored) as the settings of a file of
-    `settings`: the attribute's own check, then equal to the file's."""
-    problem = episode_attr("settings").problem(_attr(text))
-    if problem is not None:
-        return problem
-    diff = parse_settings(_attr(text)).differences(settings)
-    return f"differ from the file's ({'; '.join(diff)})" if diff else None
 
 
 class RowDataset:
@@ -507,13 +496,16 @@ class _Checker:
             if attr.name not in a and attr.name not in unreadable:
                 self.add(name, attr.name, "attribute missing",
                          "error" if attr.required else "warning")  # fmt: skip
+        valid = set()
         for attr in EPISODE_ATTRS:
             if attr.name in a:
                 problem = attr.problem(_attr(a[attr.name]))
-                if problem is not None:
+                if problem is None:
+                    valid.add(attr.name)
+                else:
                     self.add(name, attr.name, problem)
         settings = self.settings
-        if "settings" in a and episode_attr("settings").problem(_attr(a["settings"])) is None:
+        if "settings" in valid:  # and as the file's
             settings = parse_settings(_attr(a["settings"]))
             diff = self.settings_differ(a["settings"])
             if diff:
