@@ -173,7 +173,9 @@ class Agent:
     def backward(self, batch: Any) -> LossOutput:
         """Gradients of the minibatch loss (J without the L2 term, which Adam adds) on `batch`
         in the online (master) net's float32 `.grad`."""
-        out = dqfd_loss(self.loss_inputs(batch), self.cfg)
+        x = self.loss_inputs(batch)
+        out = dqfd_loss(x, self.cfg)
+        out.parts.update(q_summary(x.q.detach(), x.actions, x.is_demo))
         self.work.zero_grad(set_to_none=True)
         out.loss.backward()
         if self.copies is not None:
@@ -238,6 +240,20 @@ class Agent:
                 c.pull()
         self.updates = int(d["updates"])
         self.rng.bit_generator.state = d["rng"]
+
+
+def q_summary(
+    q: torch.Tensor, actions: torch.Tensor, is_demo: torch.Tensor
+) -> dict[str, torch.Tensor]:
+    """What the minibatch's Q-values say, as tensors a log window sums: `q_max`, the mean over
+    the states of max_a Q(s, a); `greedy`, how many states have each greedy action; `agree`,
+    how many demo states have the demonstrated action as their greedy one."""
+    greedy = q.argmax(dim=1)
+    return {
+        "q_max": q.max(dim=1).values.mean(),
+        "greedy": torch.bincount(greedy, minlength=q.shape[1]),
+        "agree": ((greedy == actions) & is_demo).sum(),
+    }
 
 
 def make_adam(

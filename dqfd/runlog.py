@@ -28,7 +28,7 @@ from dqfd.loss import LOSS_TERMS
 METRIC_COLUMNS = (
     "phase", "update", "step", "episode", "beta", *(f"loss_{t}" for t in LOSS_TERMS),
     "td_mean", "demo_share", "demo_fraction", "upsample_ratio", "updates_per_s", "steps_per_s",
-    "recent_return",
+    "recent_return", "q_mean", "greedy_top_action", "greedy_top_share", "demo_agreement",
 )  # fmt: skip
 EPISODE_COLUMNS = ("episode", "step", "update", "return", "length")
 # position: pre-training updates, then pretrain_updates + interaction steps (the schedule's x)
@@ -274,7 +274,15 @@ def _named(path: Path, tmp: Path | None = None) -> Iterator[None]:
 
 
 def _append_csv(path: Path, columns: tuple[str, ...], row: dict[str, Any]) -> None:
+    """Append `row` under the file's own header (a run begun before a column was added keeps
+    its columns), or under `columns` in a new file."""
     new = not path.exists()
+    if not new:
+        with path.open(newline="") as f:
+            header = next(csv.reader(f), None)
+        if header:
+            row = {k: v for k, v in row.items() if k in header}
+            columns = tuple(header)
     with _named(path), path.open("a", newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns, extrasaction="raise")
         if new:

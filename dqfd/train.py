@@ -70,6 +70,7 @@ from dqfd.verdict import Verdict, cut_games, demo_band
 
 LOSS_PARTS = LOSS_TERMS
 BATCH_PARTS = ("total", *BATCH_TERMS)  # summed over a log window, as tensors
+Q_PARTS = ("q_max", "greedy", "agree")  # dqfd.agent.q_summary's, summed alike
 # Config fields a resume may change: they extend the schedule or change only speed and logging.
 RESUME_CHANGES = ("steps", "replay_threads", "log_every", "checkpoint_every")
 SPACE_MARGIN = 1 << 18  # bytes a resume wants free beyond a new checkpoint and model
@@ -225,8 +226,8 @@ class Trainer:
     # --- bookkeeping -----------------------------------------------------------------------
     @staticmethod
     def _empty_window() -> dict[str, Any]:
-        return {"n": 0, "demo": 0, "samples": 0, "td": 0.0, "steps": 0,
-                **{k: 0.0 for k in LOSS_PARTS}}  # fmt: skip
+        return {"n": 0, "demo": 0, "samples": 0, "td": 0.0, "steps": 0, "q_max": 0.0,
+                "greedy": 0, "agree": 0, **{k: 0.0 for k in LOSS_PARTS}}  # fmt: skip
 
     @property
     def updates(self) -> int:
@@ -286,7 +287,7 @@ class Trainer:
         w["demo"] += int(np.count_nonzero(batch.is_demo))
         w["samples"] += len(batch.actions)
         w["td"] += float(td.mean())
-        for k in BATCH_PARTS:  # tensors: read once per log row, not every update
+        for k in (*BATCH_PARTS, *Q_PARTS):  # tensors: read once per log row, not every update
             if k in parts:
                 w[k] = w[k] + parts[k]
         if self.updates % cfg.log_every == 0:
@@ -314,6 +315,7 @@ class Trainer:
             "demo_share": demo_share,
             "demo_fraction": demo_fraction,
             "upsample_ratio": demo_share / demo_fraction if demo_fraction > 0 else float("nan"),
+            **self.q_columns(),
             "updates_per_s": w["n"] / dt,
             "steps_per_s": w["steps"] / dt,
             "recent_return": float(np.mean(self.recent)) if self.recent else float("nan"),
@@ -324,6 +326,21 @@ class Trainer:
         )
         self.window = self._empty_window()
         self._t_window = now
+
+    def q_columns(self) -> dict[str, float]:
+        """The log window's Q-value columns: mean max_a Q over the sampled states, the
+        commonest greedy action and its share of them, and the share of sampled demo states
+        whose greedy action is the demonstrated one."""
+        w = self.window
+        counts = np.asarray(w["greedy"]).reshape(-1)
+        top = int(counts.argmax())
+        nan = float("nan")
+        return {
+            "q_mean": float(w["q_max"]) / w["n"] if w["n"] else nan,
+            "greedy_top_action": top if counts.sum() else -1,
+            "greedy_top_share": float(counts[top] / counts.sum()) if counts.sum() else nan,
+            "demo_agreement": int(w["agree"]) / w["demo"] if w["demo"] else nan,
+        }
 
     def show(self) -> None:
         losses = self.last_losses
@@ -508,7 +525,7 @@ class Trainer:
             "ep_seed": self.ep_seed,
             "ep_actions": list(self.ep_actions),
             "ep_return": self.ep_return,
-            "window": {k: v if isinstance(v, int) else float(v) for k, v in self.window.items()},
+            "window": {k: plain_number(v) for k, v in self.window.items()},
             "beta_start": list(self.beta_start),
             "last_eval": self.last_eval,
             "best_eval": self.best_eval,
@@ -543,7 +560,9 @@ class Trainer:
         self.ep_seed = t["ep_seed"]
         self.ep_actions = list(t["ep_actions"])
         self.ep_return = float(t["ep_return"])
-        self.window = dict(t["window"])
+        self.window = {k: torch.tensor(v) if isinstance(v, list) else v
+                       for k, v in t["window"].items()}  # fmt: skip
+        self.window = {**self._empty_window(), **self.window}  # windows saved before q_*
         u0, b0 = t.get("beta_start", (0, self.cfg.beta0))
         self.beta_start = (int(u0), float(b0))
         self.last_eval = t.get("last_eval")
@@ -556,6 +575,18 @@ class Trainer:
             self.clock = Clock(self.plan.used_s)
         torch.set_rng_state(data["torch_rng"])
         self.replay_running_episode()
+
+
+def plain_number(v: Any) -> int | float | list[int]:
+    """A log window's value as checkpoints hold it: ints stay, 0-d tensors become floats,
+    count vectors lists."""
+    if isinstance(v, int):
+        return v
+    if isinstance(v, torch.Tensor) and v.ndim == 1:
+        return [int(c) for c in v.tolist()]
+    if isinstance(v, torch.Tensor) and not v.is_floating_point():
+        return int(v)
+    return float(v)
 
 
 def augmenter(
