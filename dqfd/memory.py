@@ -1,4 +1,5 @@
-"""Whether one update of a configuration fits in memory, checked before anything is allocated.
+"""Whether a run fits in memory, checked before anything is allocated: one update
+(`check_batch_memory`) and the full replay buffer (`check_replay_memory`).
 
 The floor counted here is the minibatch's states alone: each sample gathers three stacks
 (s, s' and s_{t+n}) of uint8 frames and the network reads them in its compute dtype (float32,
@@ -12,6 +13,7 @@ from __future__ import annotations
 from datasets.preflight import available_bytes
 from dqfd.config import PRECISIONS, Config
 
+REPLAY_SLOT_OVERHEAD = 16 + 17  # bytes per replay slot besides its frame: record and trees
 STATES_PER_SAMPLE = 3  # s, s' and s_{t+n}
 BYTES_PER_VALUE = {"fp32": 1 + 4, "bf16": 1 + 2}  # the uint8 gather and its converted copy
 
@@ -37,4 +39,27 @@ def check_batch_memory(cfg: Config, state_values: int) -> None:
         raise ValueError(
             f"--batch-size {cfg.batch_size}: one update needs at least {need / 1e9:.1f} GB of "
             f"memory for its states alone, and {have / 1e9:.1f} GB is available"
+        )
+
+
+def total_memory() -> int | None:
+    """This machine's memory and swap (MemTotal + SwapTotal), or None when unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            kb = {k: int(v.split()[0]) for k, v in (line.split(":", 1) for line in f)}
+        return (kb["MemTotal"] + kb.get("SwapTotal", 0)) * 1024
+    except (OSError, ValueError, IndexError, KeyError):
+        return None
+
+
+def check_replay_memory(cfg: Config, frame_bytes: int, demo_rows: int) -> None:
+    """ValueError naming --replay-capacity when the full buffer could never fit this machine's
+    memory (it is allocated lazily, so a smaller excess is found only as it fills)."""
+    need = (cfg.replay_capacity + demo_rows) * (frame_bytes + REPLAY_SLOT_OVERHEAD)
+    have = total_memory()
+    if have is not None and need > have:
+        raise ValueError(
+            f"--replay-capacity {cfg.replay_capacity}: the replay buffer needs "
+            f"{need / 1e9:.4g} GB when full, more than this machine's {have / 1e9:.1f} GB of "
+            "memory and swap"
         )

@@ -50,7 +50,7 @@ from dqfd.config import AUGMENTS, Config
 from dqfd.holdout import agreement, split_demos, stacked_states
 from dqfd.loss import BATCH_TERMS, LOSS_TERMS
 from dqfd.machine import machine_record
-from dqfd.memory import check_batch_memory
+from dqfd.memory import check_batch_memory, check_replay_memory
 from dqfd.plan import (
     CALIBRATION,
     CALIBRATION_STEPS,
@@ -98,32 +98,6 @@ class TrainResult:
 def episode_seed(seed: int, k: int) -> int:
     """Reset seed of the k-th training episode of a run with `seed`."""
     return int(np.random.SeedSequence([seed, 2, k]).generate_state(1)[0])
-
-
-REPLAY_SLOT_OVERHEAD = 16 + 17  # bytes per replay slot besides its frame: record and trees
-
-
-def total_memory() -> int | None:
-    """This machine's memory and swap (MemTotal + SwapTotal), or None when unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            kb = {k: int(v.split()[0]) for k, v in (line.split(":", 1) for line in f)}
-        return (kb["MemTotal"] + kb.get("SwapTotal", 0)) * 1024
-    except (OSError, ValueError, IndexError, KeyError):
-        return None
-
-
-def check_replay_memory(cfg: Config, frame_bytes: int, demo_rows: int) -> None:
-    """ValueError naming --replay-capacity when the full buffer could never fit this machine's
-    memory (it is allocated lazily, so a smaller excess is found only as it fills)."""
-    need = (cfg.replay_capacity + demo_rows) * (frame_bytes + REPLAY_SLOT_OVERHEAD)
-    have = total_memory()
-    if have is not None and need > have:
-        raise ValueError(
-            f"--replay-capacity {cfg.replay_capacity}: the replay buffer needs "
-            f"{need / 1e9:.4g} GB when full, more than this machine's {have / 1e9:.1f} GB of "
-            "memory and swap"
-        )
 
 
 def load_demos(path: str | os.PathLike) -> tuple[EnvSettings, list[Any]]:

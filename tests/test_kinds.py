@@ -161,3 +161,19 @@ def test_an_unknown_precision_raises_where_it_is_resolved_and_priced():
             resolve_precision("fp16", CPU, frames)
     with pytest.raises(ValueError, match="unknown precision 'fp16'"):
         batch_bytes(unchecked(Config(), precision="fp16"), 10)
+
+
+def test_the_replay_check_counts_every_slot_of_a_full_buffer(monkeypatch):
+    import dqfd.memory as memory
+
+    cfg = Config().replace(replay_capacity=1_000_000)
+    per_slot = 84 * 84 + memory.REPLAY_SLOT_OVERHEAD  # a frame, its record and tree leaves
+    need = (1_000_000 + 500) * per_slot
+    monkeypatch.setattr(memory, "total_memory", lambda: need)
+    memory.check_replay_memory(cfg, 84 * 84, 500)  # exactly fits
+    monkeypatch.setattr(memory, "total_memory", lambda: need - 1)
+    with pytest.raises(ValueError, match=r"--replay-capacity 1000000: the replay buffer needs "
+                                         r"7.093 GB when full"):  # fmt: skip
+        memory.check_replay_memory(cfg, 84 * 84, 500)
+    monkeypatch.setattr(memory, "total_memory", lambda: None)  # unknown: not refused
+    memory.check_replay_memory(cfg, 84 * 84, 500)
