@@ -7,23 +7,31 @@ one-line errors, the Ctrl-C rule, the option types).
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import click
 
 from cli_support import (
+    EPSILON,
     EXPECTED_ERRORS,
     INTERRUPTED,
+    SPEED,
     FiniteRange,
+    LazyEpilog,
     LazyHelp,
     Threads,
-    check_path,
+    budget_hours,
+    budget_options,
     config_options,
+    config_overrides,
+    demo_out_option,
+    device_option,
     interrupt_exits,
+    minari_root_option,
     one_line_errors,
     raise_pending,
-    shown,
+    reset_seed_option,
+    zoom_option,
 )
 
 
@@ -48,36 +56,15 @@ def _open_display(alternative: str | None = None) -> None:
 
 
 # --- inspect -------------------------------------------------------------------------------
-def _check_inspect_options(
-    path: str, quick: bool, frames: bool, plot: str | None, video: str | None, episode: int | None
-) -> None:
-    """Refuse flags that contradict each other, and outputs that could not be written."""
-    import os
-
+def _check_inspect_flags(quick: bool, frames: bool, video: str | None, episode: int | None) -> None:
+    """Refuse flags that contradict each other."""
     if quick and frames:
         raise click.UsageError("--quick and --frames contradict each other")
     if video is not None and episode is None:
         raise click.UsageError("--video needs --episode N")
     if episode is not None and video is None:
         raise click.UsageError("--episode goes with --video FILE")
-    if video is not None:
-        from datasets.media import VIDEO_SUFFIXES
 
-        if not video.lower().endswith(VIDEO_SUFFIXES):
-            raise click.UsageError(f"--video {video}: must end in .gif or .mp4")
-    for out in (plot, video):
-        if out is not None and os.path.exists(out) and os.path.exists(path):
-            if os.path.samefile(out, path):
-                raise click.UsageError(f"{out} is the demo file itself; choose another output")
-    if plot is not None:
-        check_path("--plot", plot, "plot")
-    if video is not None:
-        from datasets.media import check_video_path
-
-        try:  # a folder that cannot be written fails now, not after the work
-            check_video_path(video)
-        except ValueError as e:
-            raise click.ClickException(f"--video {shown(str(e))}") from None
 
 @main.command()
 @click.argument("path", type=click.Path(path_type=str))
@@ -127,29 +114,27 @@ def inspect(
     import json
     import sys
 
-    from datasets.inspection import (
-        NoSuchEpisode,
-        failure_doc,
-        inspect_file,
-        pipe_console,
-        print_inspection,
-    )
+    from datasets import inspection as ins
     from datasets.reader import DemoFileError
 
-    _check_inspect_options(path, quick, frames, plot, video, episode)
+    _check_inspect_flags(quick, frames, video, episode)
     try:
-        found = inspect_file(path, quick, replay, plot, video, episode, fps, warn=_warn)
+        ins.check_outputs(path, plot, video)
+    except ins.UsageProblem as e:
+        raise click.UsageError(str(e)) from None
+    try:
+        found = ins.inspect_file(path, quick, replay, plot, video, episode, fps, warn=_warn)
     except (DemoFileError, *EXPECTED_ERRORS) as e:
         if as_json:  # one JSON object on stdout all the same; the error line goes to stderr
             line = str(e).splitlines()[0] if str(e) else type(e).__name__
-            click.echo(json.dumps(failure_doc(path, line), indent=2))
-        if isinstance(e, NoSuchEpisode):
+            click.echo(json.dumps(ins.failure_doc(path, line), indent=2))
+        if isinstance(e, ins.UsageProblem):  # --episode names no episode of the file
             raise click.UsageError(str(e)) from None
         raise
     if as_json:
         click.echo(json.dumps(found.to_dict(), indent=2))
     else:
-        print_inspection(found, pipe_console(highlight=False))
+        ins.print_inspection(found, ins.pipe_console(highlight=False))
         for line in found.written():
             click.echo(line)
     for line in found.problem_lines({"--replay": replay, "--plot": plot, "--video": video}):
@@ -159,21 +144,7 @@ def inspect(
 
 
 # --- record --------------------------------------------------------------------------------
-# --seed of record, eval and watch: the games' reset seeds start there (record: episode k gets
-# seed + k, far inside the file's int64); the training seed is bounded by config.TRAIN_SEED_MAX
-RESET_SEED_MAX = 2**32 - 1
 MAX_MINUTES = round((2**31 - 1) / 3600)  # ALE counts frames in an int32 (60 frames/s)
-
-
-class _RecordCommand(click.Command):
-    """`record` with the key maps appended to its help (read lazily, no pygame at start-up)."""
-
-    def format_epilog(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
-        from recorder.keys import help_text
-
-        formatter.write_paragraph()
-        for line in help_text().splitlines():
-            formatter.write(f"  {line}\n")
 
 
 def _load_checkpoint_policy(path: str, settings: Any) -> Any:
@@ -186,7 +157,7 @@ def _load_checkpoint_policy(path: str, settings: Any) -> Any:
     return load_policy(path, settings)
 
 
-@main.command(cls=_RecordCommand)
+@main.command(cls=LazyEpilog, epilog_from="recorder.keys:help_text")  # the key maps, no pygame
 @click.option("--game", default="hero", show_default=True, help="ALE game or gymnasium id.")
 @click.option("--out", default="demos.h5", show_default=True, help="Demo file (appended to).")
 @click.option(
@@ -207,22 +178,9 @@ def _load_checkpoint_policy(path: str, settings: Any) -> Any:
     show_default=True,
     help="Episode time limit in emulator minutes (truncation 'time_limit').",
 )
-@click.option(
-    "--speed",
-    type=FiniteRange(0.01, 100.0, "a speed from 0.01 to 100"),
-    cls=LazyHelp,
-    help_from="recorder.session:speed_help",
-)
-@click.option(
-    "--zoom",
-    type=click.IntRange(min=1),
-    help="Window scale. Default: the largest that fits the screen (the window can be resized).",
-)
-@click.option(
-    "--seed",
-    type=click.IntRange(0, RESET_SEED_MAX),
-    help="Reset seed of the first episode (then +1 each).",
-)
+@click.option("--speed", type=SPEED, cls=LazyHelp, help_from="recorder.session:speed_help")
+@zoom_option
+@reset_seed_option(help="Reset seed of the first episode (then +1 each).")
 @click.option("--rgb/--no-rgb", default=False, help="Also store the full-resolution screen.")
 @click.option("--policy", cls=LazyHelp, help_from="recorder.session:policy_help")
 @click.option("--headless", is_flag=True, help="No window, full speed (needs --policy).")
@@ -270,52 +228,9 @@ def record(
 
 
 # --- train / eval --------------------------------------------------------------------------
-def _budget(
-    hours: float | None, minutes: float | None, resume_dir: str | None, overrides: dict[str, Any]
-) -> float | None:
-    """The --hours / --minutes budget in hours (None: a fixed schedule), its conflicts refused."""
-    if hours is not None and minutes is not None:
-        raise click.ClickException("--hours and --minutes both give the budget: give one")
-    given = "--hours" if hours is not None else "--minutes"
-    budget = hours if hours is not None else None if minutes is None else minutes / 60
-    if budget is None:
-        return None
-    if budget <= 0:
-        raise click.BadParameter("must be more than 0", param_hint=f"'{given}'")
-    if resume_dir is not None:
-        raise click.ClickException(
-            f"{given} with --resume: a resumed run continues its own plan; leave {given} out"
-        )
-    for name in ("pretrain_updates", "steps"):
-        if name in overrides:
-            raise click.ClickException(
-                f"{given} conflicts with --{name.replace('_', '-')}: the plan chooses "
-                "the pre-training updates and the steps"
-            )
-    return budget
-
-
-def _preset_help() -> str:
-    """--preset's help: the presets of dqfd/config.py."""
-    from dqfd.config import PRESETS
-
-    return f"{', '.join(PRESETS)}  [default: dqfd]"
-
-
-def _overrides(fields: dict[str, Any], bf16_alias: bool) -> dict[str, Any]:
-    """The Config fields given as flags (--bf16: the flag before --precision existed)."""
-    overrides = {k: v for k, v in fields.items() if v is not None}
-    if bf16_alias:
-        if overrides.get("precision", "bf16") != "bf16":
-            other = overrides["precision"]
-            raise click.ClickException(f"--bf16 conflicts with --precision {other}")
-        overrides["precision"] = "bf16"
-    return overrides
-
-
 @main.command()
 @click.option("--demos", type=click.Path(dir_okay=False), help="Demo file (HDF5) to learn from.")
-@click.option("--preset", help=_preset_help())
+@click.option("--preset", cls=LazyHelp, help_from="dqfd.launch:preset_help")
 @click.option(
     "--out",
     type=click.Path(file_okay=False),
@@ -327,7 +242,7 @@ def _overrides(fields: dict[str, Any], bf16_alias: bool) -> dict[str, Any]:
     type=click.Path(file_okay=False),
     help="Continue the run in RUN_DIR from its checkpoint.",
 )
-@click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda.")
+@device_option
 @click.option("--quiet", is_flag=True, help="No progress display.")
 @click.option(
     "--threads",
@@ -340,16 +255,7 @@ def _overrides(fields: dict[str, Any], bf16_alias: bool) -> dict[str, Any]:
     "thread per job.",
 )
 @click.option("--bf16", "bf16_alias", is_flag=True, hidden=True, help="= --precision bf16.")
-@click.option(
-    "--hours",
-    type=FiniteRange(0.0, math.inf, "a number of hours"),
-    help="Plan the run to end within H hours on this machine: it measures its own speed, "
-    "pre-trains until the greedy agreement with held-out demo states stops improving, then "
-    "interacts for the rest (dqfd/plan.py). Replaces --pretrain-updates and --steps.",
-)
-@click.option(
-    "--minutes", type=FiniteRange(0.0, math.inf, "a number of minutes"), help="--hours in minutes."
-)
+@budget_options
 @click.option(
     "--verdict/--no-verdict",
     default=True,
@@ -394,8 +300,8 @@ def train(
         torch.set_num_threads(choose_threads(threads))
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'--threads'") from None
-    overrides = _overrides(fields, bf16_alias)
-    budget = _budget(hours, minutes, resume_dir, overrides)
+    overrides = config_overrides(fields, bf16_alias)
+    budget = budget_hours(hours, minutes, resume_dir, overrides)
     dev = resolve_device(device)
     if resume_dir is not None:
         from dqfd.launch import resume_run
@@ -421,15 +327,15 @@ def train(
 @click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
 @click.option(
     "--eps",
-    type=FiniteRange(0.0, 1.0, "an epsilon from 0 to 1"),
+    type=EPSILON,
     help="Evaluation epsilon. Default: the run's eval_eps (the paper's 0.001 unless changed).",
 )
 @click.option(
     "--video", type=click.Path(dir_okay=False), help="Write the first episode (.gif or .mp4)."
 )
-@click.option("--seed", type=click.IntRange(0, RESET_SEED_MAX), default=0, show_default=True)
+@reset_seed_option(default=0, show_default=True)
 @click.option("--max-steps", type=click.IntRange(min=1), help="Cut each episode after N steps.")
-@click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda.")
+@device_option
 @click.option(
     "--against",
     type=click.Path(dir_okay=False),
@@ -463,31 +369,21 @@ def eval_command(
 @main.command()
 @click.argument("run_dir", type=click.Path(path_type=str))
 @click.option("--episodes", type=click.IntRange(min=1), help="Stop after N (default: at Esc).")
-@click.option(
-    "--seed",
-    type=click.IntRange(0, RESET_SEED_MAX),
-    default=0,
-    show_default=True,
-    help="The games of dqfd eval --seed.",
-)
+@reset_seed_option(default=0, show_default=True, help="The games of dqfd eval --seed.")
 @click.option(
     "--eps",
-    type=FiniteRange(0.0, 1.0, "an epsilon from 0 to 1"),
+    type=EPSILON,
     help="Exploration epsilon. Default: the run's eval_eps, as dqfd eval plays.",
 )
 @click.option(
     "--speed",
-    type=FiniteRange(0.01, 100.0, "a speed from 0.01 to 100"),
+    type=SPEED,
     default=1.0,
     show_default=True,
     help="Game speed multiplier (1: real time, Atari 15 steps/s; - / = change it while playing).",
 )
-@click.option(
-    "--zoom",
-    type=click.IntRange(min=1),
-    help="Window scale. Default: the largest that fits the screen (the window can be resized).",
-)
-@click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda.")
+@zoom_option
+@device_option
 @interrupt_exits(lambda kw: "nothing was written")
 @one_line_errors
 def watch(
@@ -540,24 +436,14 @@ def merge(inputs: tuple[str, ...], out: str) -> None:
     Each input is validated first (frames and digests) and all must have the same settings;
     --out must not exist, and appears only once it is complete and valid, in the current
     format version. The inputs are left as they are."""
-    from pathlib import Path
-
-    from datasets.collection import merge_new
-
-    for path in inputs:
-        if not Path(path).is_file():
-            raise click.ClickException(f"{shown(path)}: no such demo file")
-    check_path("--out", out)
-    if Path(out).exists():
-        raise click.ClickException(f"--out {shown(out)}: already exists; merge writes a new file")
+    from datasets.collection import merge_files
 
     def progress(done: int, total: int) -> None:
         raise_pending()
         click.echo(f"  episode {done}/{total}", err=True)
 
-    result = merge_new(inputs, out, progress=progress)
-    files = f"{len(inputs)} file{'s' * (len(inputs) != 1)}"
-    click.echo(f"{shown(out)}: merged {result.episodes} episodes of {files}")
+    click.echo(merge_files(inputs, out, progress=progress))
+
 
 # --- import / export -------------------------------------------------------------------------
 def _report_episode(index: int, episode: Any) -> None:
@@ -569,10 +455,6 @@ def _report_episode(index: int, episode: Any) -> None:
 
 def _note(message: str) -> None:
     click.echo(message, err=True)
-
-
-def _imported(out: str, indices: list[int]) -> None:
-    click.echo(f"{out}: imported {len(indices)} episodes (ids {indices[0]}-{indices[-1]})")
 
 
 def _unchanged(kw: dict[str, Any]) -> str:
@@ -592,7 +474,7 @@ def import_group() -> None:
 @import_group.command("atari-head")
 @click.argument("paths", nargs=-1, required=True, type=click.Path(exists=True, path_type=str))
 @click.option("--game", required=True, help="ALE game the trials are of, e.g. breakout.")
-@click.option("--out", required=True, type=click.Path(dir_okay=False), help="Demo file.")
+@demo_out_option
 @click.option(
     "--frames",
     type=click.Path(exists=True, path_type=str),
@@ -602,43 +484,37 @@ def import_group() -> None:
 @one_line_errors
 def import_atari_head(paths: tuple[str, ...], game: str, out: str, frames: str | None) -> None:
     """Import Atari-HEAD trials: each PATH is a trial's label .txt, .tar.bz2 or frame folder."""
-    from datasets.importers.atari_head import import_trials
+    from datasets.importers.atari_head import run_import
 
-    check_path("--out", out)
-
-    _imported(out, import_trials(paths, game, out, frames, _note, _report_episode))
+    click.echo(run_import(paths, game, out, frames, _note, _report_episode))
 
 
 @import_group.command("atari-grand-challenge")
 @click.argument("path", type=click.Path(exists=True, path_type=str))
 @click.option("--game", required=True, help="ALE game, e.g. space_invaders, ms_pacman.")
-@click.option("--out", required=True, type=click.Path(dir_okay=False), help="Demo file.")
+@demo_out_option
 @interrupt_exits(_unchanged, sigterm=True)
 @one_line_errors
 def import_grand_challenge(path: str, game: str, out: str) -> None:
     """Import Grand Challenge trajectories: PATH is the dataset folder (holding trajectories/
     and screens/), a trajectories/<game>/ folder or one <n>.txt file."""
-    from datasets.importers.grand_challenge import import_trajectories
+    from datasets.importers.grand_challenge import run_import
 
-    check_path("--out", out)
-
-    _imported(out, import_trajectories(path, game, out, _note, _report_episode))
+    click.echo(run_import(path, game, out, _note, _report_episode))
 
 
 @import_group.command("minari")
 @click.argument("dataset_id")
-@click.option("--out", required=True, type=click.Path(dir_okay=False), help="Demo file.")
-@click.option("--root", type=click.Path(file_okay=False), help="Minari datasets folder.")
+@demo_out_option
+@minari_root_option
 @click.option("--game", help="Game or gymnasium id, for datasets not exported by dqfd.")
 @interrupt_exits(_unchanged, sigterm=True)
 @one_line_errors
 def import_minari_dataset(dataset_id: str, out: str, root: str | None, game: str | None) -> None:
     """Import a local Minari dataset DATASET_ID (e.g. dqfd/breakout-human-v0)."""
-    from datasets.importers.minari_io import import_minari
+    from datasets.importers.minari_io import run_import
 
-    check_path("--out", out)
-
-    _imported(out, import_minari(dataset_id, out, root, game, _report_episode))
+    click.echo(run_import(dataset_id, out, root, game, _report_episode))
 
 
 @main.group(name="export")
@@ -649,7 +525,7 @@ def export_group() -> None:
 @export_group.command("minari")
 @click.argument("path", type=click.Path(exists=True, dir_okay=False, path_type=str))
 @click.option("--dataset-id", required=True, help="namespace/name-v<N>, e.g. dqfd/hero-human-v0.")
-@click.option("--root", type=click.Path(file_okay=False), help="Minari datasets folder.")
+@minari_root_option
 @click.option("--author", help="Dataset author (Minari metadata).")
 @click.option("--author-email", help="Author contact (Minari metadata).")
 @click.option("--description", help="Dataset description (default: generated).")

@@ -1,4 +1,5 @@
-"""What every command of cli.py shares: one-line errors, the Ctrl-C rule, option types.
+"""What the commands of cli.py share: one-line errors, the Ctrl-C rule, option types, the
+options more than one command declares, and the Config and budget flags of `dqfd train`.
 
 An expected failure becomes `Error: <one line>` and exit 1 (`one_line_errors`); Ctrl-C (and,
 where asked, SIGTERM) one line saying what was kept and exit 130 (143) (`interrupt_exits`).
@@ -20,6 +21,8 @@ EXPECTED_ERRORS: tuple[type[BaseException], ...] = (
     KeyError,
 )
 
+
+Decorator = Callable[[Callable[..., Any]], Callable[..., Any]]
 
 INTERRUPTED = 130  # the exit status of a command stopped by Ctrl-C, as shells report it
 TERMINATED = 143  # and by SIGTERM (128 + 15), for the commands that catch it
@@ -196,6 +199,64 @@ class LazyHelp(click.Option):
         return super().get_help_record(ctx)
 
 
+class LazyEpilog(click.Command):
+    """A command whose help ends with the lines `epilog_from()` makes when help is shown
+    ("module:function", as `LazyHelp`), each indented as click indents a paragraph."""
+
+    def __init__(self, *args: Any, epilog_from: str, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.epilog_from = epilog_from
+
+    def format_epilog(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        import importlib
+
+        module, _, name = self.epilog_from.partition(":")
+        formatter.write_paragraph()
+        for line in getattr(importlib.import_module(module), name)().splitlines():
+            formatter.write(f"  {line}\n")
+
+
+# --- options more than one command declares ----------------------------------------------------
+# --seed of record, eval and watch: the games' reset seeds start there (record: episode k gets
+# seed + k, far inside the file's int64); the training seed is bounded by config.TRAIN_SEED_MAX
+RESET_SEED_MAX = 2**32 - 1
+SPEED = FiniteRange(0.01, 100.0, "a speed from 0.01 to 100")  # record and watch --speed
+EPSILON = FiniteRange(0.0, 1.0, "an epsilon from 0 to 1")  # eval and watch --eps
+
+
+def reset_seed_option(**kwargs: Any) -> Decorator:
+    """`--seed`, a game's reset seed from 0 to RESET_SEED_MAX (`kwargs`: its default, help)."""
+    return click.option("--seed", type=click.IntRange(0, RESET_SEED_MAX), **kwargs)
+
+
+def device_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """`--device` of train, eval and watch: auto, cpu or cuda (dqfd.device.resolve_device)."""
+    what = "auto, cpu or cuda."
+    return click.option("--device", default="auto", show_default=True, help=what)(fn)
+
+
+def zoom_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """`--zoom` of the game window (record and watch)."""
+    return click.option(
+        "--zoom",
+        type=click.IntRange(min=1),
+        help="Window scale. Default: the largest that fits the screen (the window can be resized).",
+    )(fn)
+
+
+def demo_out_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """`--out` of the import commands: the demo file the episodes go to."""
+    path = click.Path(dir_okay=False)
+    return click.option("--out", required=True, type=path, help="Demo file.")(fn)
+
+
+def minari_root_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """`--root` of the Minari import and export: the Minari datasets folder."""
+    path = click.Path(file_okay=False)
+    return click.option("--root", type=path, help="Minari datasets folder.")(fn)
+
+
+# --- dqfd train's Config and budget flags ------------------------------------------------------
 def config_options(fn: Callable[..., Any]) -> Callable[..., Any]:
     """One flag per Config field (`--lambda-nstep`, `--dueling/--no-dueling`, ...), unset
     by default so that a preset's values stay unless a flag is given."""
@@ -219,6 +280,61 @@ def config_options(fn: Callable[..., Any]) -> Callable[..., Any]:
     return fn
 
 
+def config_overrides(fields: dict[str, Any], bf16_alias: bool) -> dict[str, Any]:
+    """The Config fields given as flags (--bf16: the flag before --precision existed)."""
+    overrides = {k: v for k, v in fields.items() if v is not None}
+    if bf16_alias:
+        if overrides.get("precision", "bf16") != "bf16":
+            other = overrides["precision"]
+            raise click.ClickException(f"--bf16 conflicts with --precision {other}")
+        overrides["precision"] = "bf16"
+    return overrides
+
+
+def budget_options(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """`--hours` and `--minutes`: the time budget a planned run fits (`budget_hours`)."""
+    import math
+
+    fn = click.option(
+        "--minutes",
+        type=FiniteRange(0.0, math.inf, "a number of minutes"),
+        help="--hours in minutes.",
+    )(fn)
+    return click.option(
+        "--hours",
+        type=FiniteRange(0.0, math.inf, "a number of hours"),
+        help="Plan the run to end within H hours on this machine: it measures its own speed, "
+        "pre-trains until the greedy agreement with held-out demo states stops improving, then "
+        "interacts for the rest (dqfd/plan.py). Replaces --pretrain-updates and --steps.",
+    )(fn)
+
+
+def budget_hours(
+    hours: float | None, minutes: float | None, resume_dir: str | None, overrides: dict[str, Any]
+) -> float | None:
+    """The --hours / --minutes budget in hours (None: a fixed schedule), its conflicts refused."""
+    if hours is not None and minutes is not None:
+        raise click.ClickException("--hours and --minutes both give the budget: give one")
+    given = "--hours" if hours is not None else "--minutes"
+    budget = hours if hours is not None else None if minutes is None else minutes / 60
+    if budget is None:
+        return None
+    if budget <= 0:
+        raise click.BadParameter("must be more than 0", param_hint=f"'{given}'")
+    if resume_dir is not None:
+        raise click.ClickException(
+            f"{given} with --resume: a resumed run continues its own plan; leave {given} out"
+        )
+    for name in ("pretrain_updates", "steps"):
+        if name in overrides:
+            raise click.ClickException(
+                f"{given} conflicts with --{name.replace('_', '-')}: the plan chooses "
+                "the pre-training updates and the steps"
+            )
+    return budget
+
+
+# --- messages ----------------------------------------------------------------------------------
 def shown(text: str) -> str:
     """A path or value from the command line as a message shows it: on one line, inert."""
     from datasets.text import escape_controls

@@ -1,7 +1,8 @@
 """Work with episodes across demo files: iterate, filter by score/source/length, merge.
 
 Filters look at episode attributes only; frames are read when an episode is loaded.
-`merge_new` is `dqfd merge`: a merge into a new file that appears only complete and valid.
+`merge_new` is a merge into a new file that appears only complete and valid; `merge_files` is
+`dqfd merge`'s work (its inputs and --out refused first, then `merge_new`).
 """
 
 from __future__ import annotations
@@ -15,8 +16,15 @@ from pathlib import Path
 
 from datasets.format import Episode
 from datasets.locks import WriterLock
-from datasets.preflight import output_problem, remove_stale, temp_path, temp_prefix
+from datasets.preflight import (
+    output_problem,
+    refuse_output,
+    remove_stale,
+    temp_path,
+    temp_prefix,
+)
 from datasets.reader import DemoFile, EpisodeInfo
+from datasets.text import escape_controls
 from datasets.validate import validate
 from datasets.writer import DemoWriter, SettingsMismatchError
 
@@ -168,3 +176,21 @@ def merge_new(
         tmp.unlink(missing_ok=True)
         lock.close()
     return dataclasses.replace(result, output=out)
+
+
+def merge_files(
+    inputs: Sequence[str], out: str, progress: Callable[[int, int], None] | None = None
+) -> str:
+    """`dqfd merge`: every episode of `inputs` into the new file `out` (`merge_new`), after
+    refusing a missing input and an `out` that exists or could not be written (ValueError,
+    FileExistsError, naming --out); the line that sums it up."""
+    for path in inputs:
+        if not Path(path).is_file():
+            raise ValueError(f"{escape_controls(path)}: no such demo file")
+    refuse_output("--out", out)
+    if Path(out).exists():
+        shown = escape_controls(out)
+        raise FileExistsError(f"--out {shown}: already exists; merge writes a new file")
+    result = merge_new(inputs, out, progress=progress)
+    files = f"{len(inputs)} file{'s' * (len(inputs) != 1)}"
+    return f"{escape_controls(out)}: merged {result.episodes} episodes of {files}"

@@ -14,8 +14,37 @@ if TYPE_CHECKING:
     from datasets.replay_check import ReplayResult
 
 
-class NoSuchEpisode(ValueError):
-    """--episode names no episode of the file (a usage error: the file is fine)."""
+class UsageProblem(ValueError):
+    """A flag's value that cannot be used with this file (a usage error: the file is fine)."""
+
+
+class NoSuchEpisode(UsageProblem):
+    """--episode names no episode of the file."""
+
+
+def check_outputs(path: str, plot: str | None, video: str | None) -> None:
+    """Refuse, before the file is read, a --plot or --video that could not be written:
+    UsageProblem for a wrong video suffix or the demo file itself, ValueError (naming the
+    flag) for a path that cannot be written."""
+    import os
+
+    from datasets.media import VIDEO_SUFFIXES, check_video_path
+    from datasets.preflight import refuse_output
+    from datasets.text import escape_controls
+
+    if video is not None and not video.lower().endswith(VIDEO_SUFFIXES):
+        raise UsageProblem(f"--video {video}: must end in .gif or .mp4")
+    for out in (plot, video):
+        if out is not None and os.path.exists(out) and os.path.exists(path):
+            if os.path.samefile(out, path):
+                raise UsageProblem(f"{out} is the demo file itself; choose another output")
+    if plot is not None:
+        refuse_output("--plot", plot, "plot")
+    if video is not None:
+        try:  # a folder that cannot be written fails now, not after the work
+            check_video_path(video)
+        except ValueError as e:
+            raise ValueError(f"--video {escape_controls(str(e))}") from None
 
 
 @dataclass

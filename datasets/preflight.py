@@ -108,6 +108,14 @@ def output_problem(path: str | os.PathLike, what: str = "demo file") -> str | No
     return None
 
 
+def refuse_output(option: str, path: str, what: str = "demo file") -> None:
+    """ValueError, naming the flag `option` (`--out`) and the path on one line, for an output
+    `output_problem` refuses; run first, before any input is read."""
+    problem = output_problem(path, what)
+    if problem is not None:
+        raise ValueError(f"{option} {escape_controls(path)}: {problem}")
+
+
 def temp_prefix(path: str | os.PathLike, what: str) -> str:
     """The start of the names of `path`'s temporary outputs: `.NAME.WHAT-`."""
     return f".{Path(path).name}.{what}-"

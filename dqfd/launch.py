@@ -11,6 +11,13 @@ from typing import Any
 from datasets.inspection import version_lines
 
 
+def preset_help() -> str:
+    """`dqfd train --preset`'s help: the presets of dqfd/config.py."""
+    from dqfd.config import PRESETS
+
+    return f"{', '.join(PRESETS)}  [default: dqfd]"
+
+
 def train_new(
     preset: str | None, out: str | None, device: Any, demos: str | None,
     overrides: dict[str, Any], warn: Callable[[str], None], **kw: Any,

@@ -34,6 +34,7 @@ from datasets.importers.common import (
     build_steps,
     decode_screen,
     import_settings,
+    imported_line,
     make_episode,
     other_atari_game,
     parse_action,
@@ -315,6 +316,22 @@ def import_trials(
     trials = [read_trial(p, game, frames, on_note) for p in paths]
     settings = trials[0][0]
     return write_atomically(out, settings, itertools.chain(*(t[1] for t in trials)), on_episode)
+
+
+def run_import(
+    paths: Sequence[str],
+    game: str,
+    out: str,
+    frames: str | None = None,
+    on_note: Callable[[str], None] | None = None,
+    on_episode: Callable[[int, Episode], None] | None = None,
+) -> str:
+    """`dqfd import atari-head`: `out` refused first, naming --out (before a trial is read),
+    then `import_trials`; the line that sums it up."""
+    from datasets.preflight import refuse_output
+
+    refuse_output("--out", out)
+    return imported_line(out, import_trials(paths, game, out, frames, on_note, on_episode))
 
 
 def import_trial(

@@ -282,6 +282,11 @@ def decode_screen(data: bytes, where: str) -> np.ndarray:
 
 
 # --- output ----------------------------------------------------------------------------------
+def imported_line(out: str, indices: list[int]) -> str:
+    """The line a `dqfd import` command ends with: how many episodes went into `out`, their ids."""
+    return f"{out}: imported {len(indices)} episodes (ids {indices[0]}-{indices[-1]})"
+
+
 def write_atomically(
     out: str | os.PathLike,
     settings: EnvSettings,

@@ -34,6 +34,7 @@ from datasets.importers.common import (
     build_steps,
     decode_screen,
     import_settings,
+    imported_line,
     make_episode,
     other_atari_game,
     parse_action,
@@ -252,3 +253,18 @@ def import_trajectories(
     episodes' indices. `out` is untouched if anything fails."""
     settings, episodes = read_trajectories(path, game, on_note)
     return write_atomically(out, settings, episodes, on_episode)
+
+
+def run_import(
+    path: str,
+    game: str,
+    out: str,
+    on_note: Callable[[str], None] | None = None,
+    on_episode: Callable[[int, Episode], None] | None = None,
+) -> str:
+    """`dqfd import atari-grand-challenge`: `out` refused first, naming --out (before a
+    trajectory is read), then `import_trajectories`; the line that sums it up."""
+    from datasets.preflight import refuse_output
+
+    refuse_output("--out", out)
+    return imported_line(out, import_trajectories(path, game, out, on_note, on_episode))

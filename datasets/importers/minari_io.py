@@ -38,6 +38,7 @@ from datasets.importers.common import (
     FLOAT32_MAX,
     UNKNOWN_SEED,
     ImportFormatError,
+    imported_line,
     write_atomically,
 )
 from datasets.reader import DemoFile
@@ -418,3 +419,18 @@ def import_minari(
     """Import a local Minari dataset into the demo file `out` (created, or appended to)."""
     settings, episodes = read_minari(dataset_id, root, game)
     return write_atomically(out, settings, episodes, on_episode)
+
+
+def run_import(
+    dataset_id: str,
+    out: str,
+    root: str | None = None,
+    game: str | None = None,
+    on_episode: Callable[[int, Episode], None] | None = None,
+) -> str:
+    """`dqfd import minari`: `out` refused first, naming --out (before the dataset is read),
+    then `import_minari`; the line that sums it up."""
+    from datasets.preflight import refuse_output
+
+    refuse_output("--out", out)
+    return imported_line(out, import_minari(dataset_id, out, root, game, on_episode))
