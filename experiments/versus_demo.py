@@ -40,6 +40,7 @@ class EvalCurve:
     games: np.ndarray  # every evaluation game's score
     final: float  # done.json's final evaluation mean
     final_games: list[float]
+    updates: np.ndarray  # (P,) the run's update count at each position (its CPU spent)
 
 
 @dataclass
@@ -79,11 +80,13 @@ def load_curves(root: Path, tb: Testbed) -> dict[str, list[EvalCurve]]:
             done = json.loads(done_file(d.path).read_text())
             pos = np.array([int(r["position"]) for r in rows])
             ret = np.array([float(r["return"]) for r in rows])
-            xs = np.unique(pos)
+            upd = np.array([int(r["update"]) for r in rows])
+            pretrain = int(upd[[int(r["step"]) == 0 for r in rows]].max())  # its last eval
+            xs, first = np.unique(pos, return_index=True)
             means = np.array([ret[pos == x].mean() for x in xs])
             out.setdefault(p, []).append(EvalCurve(
-                p, s, int(done["updates"]) - int(done["steps"]), xs, means, ret,
-                float(done["eval_mean"]), [float(x) for x in done["eval_scores"]],
+                p, s, pretrain, xs, means, ret,
+                float(done["eval_mean"]), [float(x) for x in done["eval_scores"]], upd[first],
             ))  # fmt: skip
     return out
 
@@ -104,15 +107,21 @@ def mean_over_seeds(runs: list[EvalCurve]) -> tuple[np.ndarray, np.ndarray, np.n
     return x, m.mean(0), half
 
 
-def describe_position(pos: int | None, pretrain: int) -> str:
-    """'step 1,200 (update 6,200)', 'after pre-training', 'update 800 of pre-training'."""
+def describe_position(pos: int | None, pretrain: int, update: int | None = None) -> str:
+    """'step 1,200 (update 6,200)', 'after pre-training', 'update 800 of pre-training'
+    (`update`: the run's update count there, when it is not the position)."""
     if pos is None:
         return "not within the budget"
     if pos < pretrain:
         return f"update {pos:,} of pre-training"
     if pos == pretrain:
         return "after pre-training (step 0)"
-    return f"step {pos - pretrain:,} (update {pos:,})"
+    return f"step {pos - pretrain:,} (update {pos if update is None else update:,})"
+
+
+def update_at(run: EvalCurve, pos: int | None) -> int | None:
+    """The run's update count at position `pos` (None for None)."""
+    return None if pos is None else int(run.updates[np.searchsorted(run.position, pos)])
 
 
 def _ci(values: list[float]) -> str:
@@ -148,18 +157,20 @@ def analyze_versus(tb: Testbed, root: Path, results: Path) -> dict[str, Any] | N
         best_game = max(max(r.games.max(), max(r.final_games)) for r in runs)
         passes_mean = first_pass(x, m, demo.mean)
         passes_best = first_pass(x, m, demo.best)
+        def said(r: EvalCurve, pos: int | None) -> str:
+            return describe_position(pos, r.pretrain, update_at(r, pos))
+
         per_seed = ", ".join(
-            f"s{r.seed}: {describe_position(first_pass(r.position, r.mean, demo.mean), pre)}"
-            for r in runs
+            f"s{r.seed}: {said(r, first_pass(r.position, r.mean, demo.mean))}" for r in runs
         )
         final = [r.final for r in runs]
         lines.append(
             f"| {p} | {len(runs)} | {_ci(final)} | {best_game:g} | "
-            f"{describe_position(passes_mean, pre)} | {describe_position(passes_best, pre)} | "
-            f"{per_seed} |"
+            f"{said(runs[0], passes_mean)} | {said(runs[0], passes_best)} | {per_seed} |"
         )
         summary["presets"][p] = {"final": final, "best_game": best_game, "pretrain": pre,
-                                 "passes_mean": passes_mean, "seeds": len(runs)}  # fmt: skip
+                                 "passes_mean": passes_mean, "seeds": len(runs),
+                                 "passes_mean_update": update_at(runs[0], passes_mean)}  # fmt: skip
     lines += ["", f"![{tb.title} against the demonstrator]({tb.name}_vs_demo.png)", ""]
     (results / f"{tb.name}_vs_demo.md").write_text("\n".join(lines))
     (results / f"{tb.name}_vs_demo.json").write_text(json.dumps(summary, indent=1) + "\n")
@@ -234,9 +245,10 @@ def versus_demo_table(summaries: list[dict[str, Any]]) -> str:
             verdict = f"DQfD {_WORDS[_side(dq['final'], demo.mean)]} the demonstrator's mean"
         if im:
             verdict += f"; imitation {_WORDS[_side(im['final'], demo.mean)]} it"
+        passed = describe_position(dq["passes_mean"], dq["pretrain"], dq.get("passes_mean_update"))
         lines.append(
             f"| {title} | {demo.worst:g} / {demo.mean:.1f} / {demo.best:g} | {im_s} | "
-            f"{_ci(dq['final'])} | {describe_position(dq['passes_mean'], dq['pretrain'])} | "
+            f"{_ci(dq['final'])} | {passed} | "
             f"{dq['best_game']:g} | {verdict} ({dq['seeds']} DQfD "
             f"seed{'s' if dq['seeds'] != 1 else ''}) |"
         )

@@ -361,3 +361,48 @@ def test_a_variant_is_a_preset_with_changes_on_top_and_scales_with_the_budget(
     assert run.main([str(path)]) == 1
     err = capsys.readouterr().err
     assert "dqfd-typo" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_the_cpu_hour_table_compares_variants_at_equal_updates_by_hand(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from experiments import cpu_hour
+
+    d, h = cpu_hour.welch([1.0, 3.0], [5.0, 9.0])  # variances 1 and 4 of the means, df 1.47
+    assert d == -5.0 and h == pytest.approx(12.706 * math.sqrt(5))
+    assert cpu_hour.told_apart(d, h) == "not told apart"
+    assert cpu_hour.told_apart(3.0, 1.0) == "better" and cpu_hour.told_apart(-3.0, 1.0) == "worse"
+    d, h = cpu_hour.welch([10.0, 10.5, 11.0], [1.0, 1.2, 0.8])
+    assert d == pytest.approx(9.5) and cpu_hour.told_apart(d, h) == "better"
+
+    tb = _versus_testbed(tmp_path, [2.0, 4.0, 9.0])
+    tb = run.Testbed(**{**tb.__dict__, "presets": ["dqfd", "dqfd-r0.25"], "variants": {
+        "dqfd-r0.25": {"preset": "dqfd", "updates_per_step": 0.25, "steps": 800}}})  # fmt: skip
+    root, results = tmp_path / "runs", tmp_path / "results"
+    for s, final in ((0, [1.0, 1.0]), (1, [3.0, 3.0])):
+        _eval_run(root, f"dqfd-s{s}", 200, 200, {0: [0], 200: [1], 300: [2], 400: [5]}, final)
+    for s, final in ((0, [5.0, 5.0]), (1, [9.0, 9.0])):  # 4x the steps, a quarter the updates
+        _eval_run(root, f"dqfd-r0.25-s{s}", 200, 800, {0: [0], 200: [1], 300: [4], 400: [3],
+                                                     1000: [6]}, final)  # fmt: skip
+        evals = (root / "vs" / f"dqfd-r0.25-s{s}" / "evals.csv").read_text().splitlines()
+        fixed = [evals[0]] + [  # the update column of a run with 0.25 updates per step
+            ",".join([p, str(200 + (int(p) - 200) // 4 if int(p) > 200 else int(p)), *rest])
+            for p, _, *rest in (line.split(",") for line in evals[1:])
+        ]
+        (root / "vs" / f"dqfd-r0.25-s{s}" / "evals.csv").write_text("\n".join(fixed) + "\n")
+    for name in ("dqfd-s0", "dqfd-s1", "dqfd-r0.25-s0", "dqfd-r0.25-s1"):
+        done = json.loads((root / "vs" / name / "done.json").read_text())
+        done["train_seconds"] = 100.0 if name.startswith("dqfd-s") else 140.0
+        (root / "vs" / name / "done.json").write_text(json.dumps(done))
+        (root / "vs" / name / "config.json").write_text(json.dumps({"cpu": "Test CPU"}))
+    monkeypatch.setattr(cpu_hour, "load_testbed", {"vs": tb}.__getitem__)
+    text = cpu_hour.cpu_hour(["vs"], None, root, results)
+    rows = {line.split("|")[1].strip(): line.split("|") for line in text.splitlines()
+            if line.startswith("| dqfd")}  # fmt: skip
+    assert rows["dqfd"][2].strip() == "2" and rows["dqfd"][5].strip() == "2.0 ± 12.7"
+    r = rows["dqfd-r0.25"]
+    assert r[4].strip() == "800" and r[5].strip() == "7.0 ± 25.4"  # steps; final 5 and 9
+    assert r[6].strip() == "6.0 ± 0.0" and r[7].strip() == "6.0 ± 0.0"  # best and last
+    assert r[8].strip() == "5.0 ± 28.4: not told apart"  # 7 - 2, Welch as above
+    assert r[9].strip() == "140" and r[10].strip() == "Test CPU"
+    assert (results / "cpu-hour.png").stat().st_size > 1000
