@@ -7,17 +7,13 @@ from typing import Any
 
 import numpy as np
 
-# two-sided 95% Student t quantiles t_{0.975, df}, df = 1..30 (standard table values)
-_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
-         2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064,
-         2.060, 2.056, 2.052, 2.048, 2.045, 2.042)  # fmt: skip
+from dqfd.verdict import t95
 
 
 def t975(df: int) -> float:
-    """The 97.5% quantile of Student's t with `df` degrees of freedom (1.96 past 30)."""
-    if df < 1:
-        return math.nan
-    return _T975[df - 1] if df <= len(_T975) else 1.96
+    """The 97.5% quantile of Student's t with `df` degrees of freedom (nan below 1): the one
+    table, `dqfd.verdict.t95`'s."""
+    return math.nan if df < 1 else t95(df)
 
 
 def mean_ci(values: Any) -> tuple[float, float]:
