@@ -294,6 +294,7 @@ def train(
     import torch
 
     from dqfd.device import resolve_device
+    from dqfd.launch import interrupted_line, launch, result_lines
     from dqfd.machine import choose_threads
 
     try:  # "auto": silent, so that a refusal below stays the one line on stderr
@@ -302,19 +303,8 @@ def train(
         raise click.BadParameter(str(e), param_hint="'--threads'") from None
     overrides = config_overrides(fields, bf16_alias)
     budget = budget_hours(hours, minutes, resume_dir, overrides)
-    dev = resolve_device(device)
-    if resume_dir is not None:
-        from dqfd.launch import resume_run
-
-        result = resume_run(resume_dir, out, dev, preset, demos, overrides, _warn,
-                            progress=not quiet, verdict=verdict)  # fmt: skip
-    else:
-        from dqfd.launch import train_new
-
-        result = train_new(preset, out, dev, demos, overrides, _warn, progress=not quiet,
-                           hours=budget, verdict=verdict)  # fmt: skip
-    from dqfd.launch import interrupted_line, result_lines
-
+    result = launch(resume_dir, preset, out, resolve_device(device), demos, overrides, _warn,
+                    hours=budget, progress=not quiet, verdict=verdict)  # fmt: skip
     for line in result_lines(result):
         click.echo(line)
     if result.interrupted:  # Ctrl-C: the checkpoint is written; exit as shells expect

@@ -332,21 +332,3 @@ def budget_hours(
                 "the pre-training updates and the steps"
             )
     return budget
-
-
-# --- messages ----------------------------------------------------------------------------------
-def shown(text: str) -> str:
-    """A path or value from the command line as a message shows it: on one line, inert."""
-    from datasets.text import escape_controls
-
-    return escape_controls(text)
-
-
-def check_path(option: str, path: str, what: str = "demo file") -> None:
-    """Refuse, naming `option`, an output path that cannot be written (a link, a FIFO, a
-    read-only file, a name with control characters: datasets.preflight.output_problem)."""
-    from datasets.preflight import output_problem
-
-    problem = output_problem(path, what)
-    if problem is not None:
-        raise click.ClickException(f"{option} {shown(path)}: {problem}")

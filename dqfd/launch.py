@@ -53,6 +53,19 @@ def resume_run(
                            options=overrides, **kw)  # fmt: skip
 
 
+def launch(
+    resume_dir: str | None, preset: str | None, out: str | None, device: Any,
+    demos: str | None, overrides: dict[str, Any], warn: Callable[[str], None],
+    hours: float | None = None, **kw: Any,
+) -> Any:  # fmt: skip
+    """`dqfd train`'s run: the one in `resume_dir` continued (`resume_run`), else a new one of
+    `preset` (`train_new`, planned to end within `hours` when given); `kw` goes to both.
+    Returns its TrainResult."""
+    if resume_dir is not None:
+        return resume_run(resume_dir, out, device, preset, demos, overrides, warn, **kw)
+    return train_new(preset, out, device, demos, overrides, warn, hours=hours, **kw)
+
+
 def result_lines(result: Any) -> list[str]:
     """What a finished (or Ctrl-C'd) run reports on stdout: its verdict, then its last line."""
     n = len(result.returns)
