@@ -1,8 +1,9 @@
 """`dqfd`: record demonstrations, inspect demo files, train DQfD on them.
 
-Each subcommand is a thin layer: parse options, call the package that does the work, and
-turn every expected failure into one line on stderr and a non-zero exit code (cli_support.py:
-one-line errors, the Ctrl-C rule, the option types).
+Each subcommand is a thin layer: parse options, call one function of the package that does
+the work, print its lines, and turn every expected failure into one line on stderr and a
+non-zero exit code (cli_support.py: one-line errors, the Ctrl-C rule, the option types, the
+options several commands share, the Config flags).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """`dqfd train`'s and `dqfd eval`'s work: a new run of a preset or a resumed one, started from
 the flags with the demo file's version warnings first, and the lines that report how it ended;
-a trained run played and judged against the demonstrator."""
+a trained run played and judged against the demonstrator; `--preset`'s help list."""
 
 from __future__ import annotations
 
