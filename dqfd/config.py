@@ -26,7 +26,7 @@ FIELD_KINDS = {"supervised": SUPERVISED_KINDS, "td_loss": TD_KINDS, "init": INIT
 UPDATES_PER_STEP_MAX = 64.0  # --updates-per-step above this would starve the environment
 LOSS_WEIGHTS = ("lambda_dq", "lambda_nstep", "lambda_supervised", "lambda_l2")
 # --seed of train: seeds torch.manual_seed and numpy's SeedSequence, which take any seed up to
-# here (the reset seeds of games, which files store, are bounded by cli.RESET_SEED_MAX)
+# here (the reset seeds of games, which files store, are bounded by cli_support.RESET_SEED_MAX)
 TRAIN_SEED_MAX = 2**63 - 1
 
 

@@ -81,7 +81,8 @@ def test_zero_importance_weights_leave_network_unchanged():
 def test_imitation_config_skips_td_and_returns_zero_priorities():
     ag = agent(lambda_dq=0.0, lambda_nstep=0.0, supervised="cross_entropy")
     td, parts = ag.update(hand_batch())
-    assert td.tolist() == [0.0] * 8 and set(parts) == {"supervised", "total"}
+    q_summary = {"q_max", "greedy", "agree"}  # every update's, whatever its losses
+    assert td.tolist() == [0.0] * 8 and set(parts) - q_summary == {"supervised", "total"}
 
 
 def test_frame_stack_repeats_reset_frame():

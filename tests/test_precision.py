@@ -118,7 +118,10 @@ def test_bf16_agent_keeps_float32_masters_and_moments():
     for _ in range(2):
         td_b, pb = a.update(batch)
         td_f, pf = f.update(batch)
-    assert td_b.dtype == np.float32 and all(v.dtype == torch.float32 for v in pb.values())
+    counts = ("greedy", "agree")  # the Q summary's counts; every value else is float32
+    assert td_b.dtype == np.float32
+    assert all(v.dtype == torch.float32 for k, v in pb.items() if k not in counts)
+    assert pb["greedy"].dtype == pb["agree"].dtype == torch.int64 and int(pb["greedy"].sum()) == 8
     assert pb["total"].item() == pytest.approx(pf["total"].item(), rel=0.05)
     np.testing.assert_allclose(td_b, td_f, rtol=0.1, atol=0.02)
     for p in a.online.parameters():
