@@ -407,15 +407,17 @@ def test_killed_run_resumes_from_its_checkpoint_in_storage(grid: Grid, cluster: 
 
 @pytest.mark.cluster
 def test_a_run_that_fails_on_its_own_is_reported_once(grid: Grid, cluster: Cluster) -> None:
-    cfg = grid.testbed("tbad", presets=["no-such-preset"], seeds=[0])
+    # a variant whose config the job refuses (the testbed itself loads: its names are known)
+    cfg = grid.testbed("tbad", presets=["bad-lr"], seeds=[0],
+                       variants={"bad-lr": {"preset": "dqfd", "lr": -1.0}})  # fmt: skip
     proc = driver([cfg, "--root", str(grid.dir / "bad"), "--ray", cluster.address], cluster.env)
     rc, out = finish(proc)
     assert rc == 1 and "1 run(s) failed" in out
-    assert out.count("FAILED tbad no-such-preset seed 0: ValueError: unknown preset 'no-such") == 1
+    assert out.count("FAILED tbad bad-lr seed 0: ValueError: invalid config: --lr must be > 0") == 1
     assert "retry" not in out
-    assert attempts(cluster, out, "tbad/no-such-preset-s0") == [(0, "FAILED")]  # not retried
-    assert "unknown preset" in (grid.dir / "bad/tbad/no-such-preset-s0.log").read_text()
-    assert not (grid.dir / "bad/tbad/no-such-preset-s0").exists()
+    assert attempts(cluster, out, "tbad/bad-lr-s0") == [(0, "FAILED")]  # not retried
+    assert "--lr must be > 0" in (grid.dir / "bad/tbad/bad-lr-s0.log").read_text()
+    assert not (grid.dir / "bad/tbad/bad-lr-s0").exists()
 
 
 @pytest.mark.cluster
