@@ -16,11 +16,11 @@ numba.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from dqfd.replay import Batch
 from dqfd.sumtree import HAVE_NUMBA, jit
 
 SHIFT_PAD = 4  # DrQ's pad for 84x84 frames
@@ -91,11 +91,19 @@ def shift_states(
     return out
 
 
-def shift_batch(batch: Any, rng: np.random.Generator, pad: int = SHIFT_PAD) -> Any:
-    """A copy of `batch` (a `dqfd.replay.Batch` of frame stacks) whose obs, next_obs and
-    n_next_obs are each shifted at offsets of their own."""
+@dataclasses.dataclass
+class StackedBatch(Batch):
+    """A batch whose obs, next_obs and n_next_obs are the thirds of one block, `stacked`
+    ((3B, ...), in the order the learner stacks them), which it then reads without a copy."""
+
+    stacked: np.ndarray | None = None
+
+
+def shift_batch(batch: Batch, rng: np.random.Generator, pad: int = SHIFT_PAD) -> StackedBatch:
+    """A copy of `batch` (of frame stacks) whose obs, next_obs and n_next_obs are each shifted
+    at offsets of their own."""
     parts = (batch.obs, batch.next_obs, batch.n_next_obs)
     b = len(batch.obs)
     out = shift_states(parts, draw_offsets(rng, 3 * b, pad), pad)
-    return dataclasses.replace(batch, obs=out[:b], next_obs=out[b : 2 * b], n_next_obs=out[2 * b :],
-                               stacked=out)  # fmt: skip
+    fields = {**vars(batch), "obs": out[:b], "next_obs": out[b : 2 * b], "n_next_obs": out[2 * b :]}
+    return StackedBatch(**fields, stacked=out)

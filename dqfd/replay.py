@@ -75,8 +75,6 @@ class Batch:
     is_demo: np.ndarray  # (B,) bool
     weights: np.ndarray  # (B,) float32 importance weights
     indices: np.ndarray  # (B,) int64 slot ids, for update_priorities
-    stacked: np.ndarray | None = None  # obs, next_obs, n_next_obs as one (3B, ...) block,
-    # where they were made so (dqfd.augment): the learner then passes it without a copy
 
 
 class PrioritizedReplay:
