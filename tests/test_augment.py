@@ -160,4 +160,4 @@ def test_the_cost_benchmark_runs_and_states_its_bar(monkeypatch, capsys):
     bench_augment.main()
     out = capsys.readouterr().out
     assert "| shift alone |" in out and "machine: " in out
-    assert "headline: --augment shift costs" in out and "the 5% bar" in out
+    assert "headline: the shift takes" in out and "the 5% bar" in out
