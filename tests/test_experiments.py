@@ -306,6 +306,8 @@ def test_versus_demonstrator_curves_and_table_by_hand(tmp_path: Path) -> None:
     assert vd._side([1.0, 1.5], 5.0) == "below" and vd._side([6.0], 5.0) == "above"
     assert vd.describe_position(None, 5) == "not within the budget"
     assert vd.describe_position(3, 5) == "update 3 of pre-training"
+    # a run of 0.25 updates per step: step 400 after 200 pre-training updates is update 300
+    assert vd.describe_position(600, 200, 300) == "step 400 (update 300)"
 
 
 def test_finished_runs_on_other_demonstrations_are_refused(tmp_path: Path) -> None:
