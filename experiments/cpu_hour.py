@@ -62,7 +62,7 @@ def run_facts(root: Path, tb: Testbed, preset: str, seeds: list[int]) -> dict[st
         secs.append(float(done["train_seconds"]))
         updates.add(int(done["updates"]))
         steps.add(int(done["steps"]))
-        cpus.add(json.loads(RunFiles(d).config_path.read_text()).get("cpu", "?"))
+        cpus.add(json.loads(RunFiles(d).config_path.read_text()).get("cpu", "CPU not recorded"))
     return {"seconds": secs, "cpus": sorted(cpus), "updates": sorted(updates),
             "steps": sorted(steps)}  # fmt: skip
 
