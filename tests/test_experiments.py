@@ -408,3 +408,48 @@ def test_the_cpu_hour_table_compares_variants_at_equal_updates_by_hand(
     assert r[8].strip() == "5.0 ± 28.4: not told apart"  # 7 - 2, Welch as above
     assert r[9].strip() == "140" and r[10].strip() == "Test CPU"
     assert (results / "cpu-hour.png").stat().st_size > 1000
+
+
+def test_the_diagnosis_averages_each_evaluation_interval_by_hand(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
+    from experiments import diagnose
+
+    tb = _versus_testbed(tmp_path, [2.0, 4.0, 9.0])  # eval_every 100
+    root, results = tmp_path / "runs", tmp_path / "results"
+    _eval_run(root, "dqfd-s0", 200, 200, {200: [1, 3], 300: [6, 8], 400: [0, 2]}, [1.0, 1.0])
+    _eval_run(root, "dqfd-s1", 200, 200, {200: [1], 300: [2], 400: [3]}, [3.0])  # no Q columns
+    head = "phase,update,step,q_mean,td_mean,demo_share,greedy_top_action,greedy_top_share," \
+           "demo_agreement"  # fmt: skip
+    rows = [  # update, step, q, td, demo share, top action, top share, agreement
+        ("pretrain", 100, 0, 1.0, 0.5, 1.0, 2, 0.9, 0.6),
+        ("pretrain", 200, 0, 3.0, 0.3, 1.0, 2, 0.7, 0.8),
+        ("interact", 250, 50, 2.0, 0.2, 0.9, 1, 0.5, 0.7),
+        ("interact", 300, 100, 4.0, 0.4, 0.7, 3, 0.5, 0.9),
+        ("interact", 350, 150, 5.0, 0.6, 0.6, 3, 0.8, "nan"),  # a window without demo states
+        ("interact", 400, 200, 9.0, 1.0, 0.4, 3, 1.0, 0.5),
+    ]
+    (root / "vs" / "dqfd-s0" / "metrics.csv").write_text(
+        "\n".join([head, *(",".join(map(str, r)) for r in rows)]) + "\n")  # fmt: skip
+    (root / "vs" / "dqfd-s1" / "metrics.csv").write_text("phase,update,step,td_mean\n")
+    found = diagnose.diagnose(tb, None, root)
+    assert [(d.preset, d.seed) for d in found] == [("dqfd", 0)]  # s1 cannot be diagnosed
+    d = found[0]
+    assert d.step.tolist() == [0, 100, 200] and d.score.tolist() == [2.0, 7.0, 1.0]
+    assert d.metrics["q_mean"].tolist() == [2.0, 3.0, 7.0]  # (1+3)/2, (2+4)/2, (5+9)/2
+    assert d.metrics["td_mean"] == pytest.approx([0.4, 0.3, 0.8])
+    assert d.metrics["demo_share"] == pytest.approx([1.0, 0.8, 0.5])
+    assert d.metrics["demo_agreement"] == pytest.approx([0.7, 0.8, 0.5])  # nan left out
+    assert d.top_action.tolist() == [2, 1, 3]  # interval 1 ties 1 and 3: the lower
+    assert d.turn() == (
+        "dqfd s0: best 7.0 at step 100, last 1.0 at step 200; mean max Q 3 -> 7; mean abs TD "
+        "0.3 -> 0.8; demo share 0.8 -> 0.5; top greedy share 0.5 -> 0.9; demo agreement 0.8 -> 0.5"
+    )
+    text = diagnose.write(tb, found, results)
+    assert "| 100 | 7.0 | 3.000 | 0.300 | 0.800 | 1 (0.50) | 0.800 |" in text
+    assert (results / "vs_diagnosis.png").stat().st_size > 1000
+    monkeypatch.setattr(diagnose, "load_testbed", {"vs": tb}.__getitem__)
+    assert diagnose.main(["vs", "--presets", "imitation", "--root", str(root),
+                          "--results", str(results)]) == 1  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert err == "error: no finished run of vs logs the Q-value columns yet"
