@@ -348,13 +348,22 @@ def running_task(c: Cluster, name: str, proc: subprocess.Popen[str]) -> int:
     pytest.fail(f"task {name} never ran: {finish(proc)[1]}")
 
 
-def attempts(c: Cluster, out: str, name: str) -> list[tuple[int, str]]:
-    """Attempt number and state of each attempt of task `name` in the job the driver printed."""
+def attempts(c: Cluster, out: str, name: str, expect: int = 1,
+             timeout: float = 30) -> list[tuple[int, str]]:  # fmt: skip
+    """Attempt number and state of each attempt of task `name` in the job the driver printed,
+    once the state API lists `expect` attempts that have all ended (it hears of a task's end a
+    few seconds late, later on a loaded machine), or as it stands after `timeout` s."""
     from ray.util.state import list_tasks
 
     job = out.split("ray: job ", 1)[1].split(",", 1)[0]
-    tasks = list_tasks(address=c.dashboard, filters=[("name", "=", name), ("job_id", "=", job)])
-    return sorted((t.attempt_number, t.state) for t in tasks)
+    t_end = time.monotonic() + timeout
+    while True:
+        tasks = list_tasks(address=c.dashboard, filters=[("name", "=", name), ("job_id", "=", job)])
+        found = sorted((t.attempt_number, t.state) for t in tasks)
+        ended = all(state in ("FINISHED", "FAILED") for _, state in found)
+        if (len(found) >= expect and ended) or time.monotonic() > t_end:
+            return found
+        time.sleep(0.5)
 
 
 def wait_for(base: Path, pattern: str, proc: subprocess.Popen[str], text: str = "",
@@ -384,7 +393,7 @@ def test_cluster_runs_the_grid_and_retries_a_killed_worker(grid: Grid, cluster: 
     assert len(done) == 2
     starts = [line for line in out.splitlines() if "] start " in line]
     assert {s.split(" on ")[1].split()[0] for s in starts} == {"127.0.0.2", "127.0.0.3"}
-    assert attempts(cluster, out, "tmc/dqfd-s0") == [(0, "FAILED"), (1, "FINISHED")]
+    assert attempts(cluster, out, "tmc/dqfd-s0", expect=2) == [(0, "FAILED"), (1, "FINISHED")]
     assert_same_runs(grid.local, root, ["tmc/dqfd-s0", "tmc/pdd-dqn-s0"])
 
 
@@ -399,7 +408,7 @@ def test_killed_run_resumes_from_its_checkpoint_in_storage(grid: Grid, cluster: 
     rc, out = finish(proc)
     assert rc == 0, out
     assert "attempt 2" in out and "resumed from its checkpoint in --storage" in out
-    assert attempts(cluster, out, "tmc/dqfd-s0") == [(0, "FAILED"), (1, "FINISHED")]
+    assert attempts(cluster, out, "tmc/dqfd-s0", expect=2) == [(0, "FAILED"), (1, "FINISHED")]
     assert_same_runs(grid.local, root, ["tmc/dqfd-s0"])
     assert (storage / "tmc/dqfd-s0/checkpoint.pt").exists()  # the checkpoint stays in storage
     assert not (root / "tmc/dqfd-s0/checkpoint.pt").exists()
@@ -442,11 +451,8 @@ def test_ctrl_c_cancels_keeps_finished_runs_and_the_rerun_resumes(
     assert (storage / "tlong/dqfd-s0/checkpoint.pt").exists(), out
     assert not (storage / "tlong/dqfd-s0/done.json").exists()
     # the cancelled task ended (the state API hears of it within a few seconds)
-    t_end = time.monotonic() + 20
-    while (running := [s for _, s in attempts(cluster, out, "tlong/dqfd-s0") if s == "RUNNING"]
-           ) and time.monotonic() < t_end:  # fmt: skip
-        time.sleep(0.5)
-    assert not running, attempts(cluster, out, "tlong/dqfd-s0")
+    states = attempts(cluster, out, "tlong/dqfd-s0")
+    assert "RUNNING" not in [s for _, s in states], states
     rc, out = finish(driver(args, cluster.env))
     assert rc == 0, out
     assert "1 runs to do" in out and "resumed from its checkpoint in --storage" in out
