@@ -93,6 +93,7 @@ class TrainResult:
     interrupted: bool
     returns: list[float]  # game points of every finished training episode, in order
     verdict: str | None = None  # the verdict against the demonstrator, when one was made
+    seconds: float = 0.0  # wall time the run has spent, its earlier sittings included
 
 
 def episode_seed(seed: int, k: int) -> int:
@@ -507,6 +508,7 @@ class Trainer:
             "plan": None
             if self.plan is None
             else {**self.plan.to_dict(), "used_s": self.clock.used()},  # fmt: skip
+            "used_s": self.clock.used(),  # so a resumed run's seconds count every sitting
         }
 
     def save_checkpoint(self) -> None:
@@ -546,7 +548,8 @@ class Trainer:
             self.augment_rng.bit_generator.state = t["augment_rng"]
         if t.get("plan") is not None:
             self.plan = Plan.from_dict(t["plan"])
-            self.clock = Clock(self.plan.used_s)
+        used = t.get("used_s", self.plan.used_s if self.plan is not None else 0.0)
+        self.clock = Clock(float(used))  # checkpoints before "used_s" count this sitting only
         torch.set_rng_state(data["torch_rng"])
         self.replay_running_episode()
 
@@ -701,6 +704,7 @@ def _run(
         interrupted,
         list(trainer.returns),
         text,
+        trainer.clock.used(),
     )
 
 

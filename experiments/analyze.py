@@ -171,16 +171,30 @@ def budget(tb: Testbed, runs: dict[str, list[Run]], root: Path) -> Budget:
     return Budget(steps, first, pre, grid, random, demo_mean, demo_n)
 
 
+def other_step_budgets(tb: Testbed) -> dict[str, int]:
+    """Variants whose interaction budget is not the testbed's (another updates-per-step ratio).
+
+    Their returns against environment steps are not comparable with the others', so the
+    step-axis tables and curves leave them out; experiments/cpu_hour.py compares them at
+    equal updates.
+    """
+    planned = tb.overrides.get("steps")
+    return {p: int(v["steps"]) for p, v in tb.variants.items()
+            if "steps" in v and v["steps"] != planned}  # fmt: skip
+
+
 def _analyze(tb: Testbed, root: Path, results: Path) -> str:
+    apart = other_step_budgets(tb)
     runs = load_runs(root, tb)
-    runs = {p: rs for p, rs in runs.items() if rs}
+    runs = {p: rs for p, rs in runs.items() if rs and p not in apart}
     if not runs:
-        raise ValueError(f"{root / tb.name}: no finished runs of testbed {tb.name}")
+        raise ValueError(f"{root / tb.name}: no finished runs of testbed {tb.name}"
+                         " on its own step budget")  # fmt: skip
     b = budget(tb, runs, root)
     results.mkdir(parents=True, exist_ok=True)
     curves = plot_curves(tb, runs, b, results / f"{tb.name}_curves.png")
     ratio_rows = plot_upsample(tb, runs, b, results / f"{tb.name}_upsample.png")
-    text = tables(tb, runs, b, curves, ratio_rows, root)
+    text = tables(tb, runs, b, curves, ratio_rows, root, apart)
     (results / f"{tb.name}.md").write_text(text)
     return text
 
@@ -284,6 +298,7 @@ def tables(
     curves: dict[str, np.ndarray],
     ratio_rows: list[RatioRow],
     root: Path,
+    apart: dict[str, int] | None = None,
 ) -> str:
     """The testbed's markdown: the setup, the returns table, the up-sample table, the figures."""
     steps, first = b.steps, b.first
@@ -295,6 +310,15 @@ def tables(
         "|---|---:|---:|---:|---:|---:|---:|",
         *_return_rows(runs, b, curves),
     ]
+    if apart:
+        names = ", ".join(f"{p} ({n:,} steps)" for p, n in apart.items())
+        lines += [
+            "",
+            f"Left out of this page: {names}, variants that make the same updates over another "
+            f"number of steps. `python -m experiments.cpu_hour {tb.name}` compares them with "
+            f"DQfD at equal updates ([{tb.name}_cpu-hour.md]({tb.name}_cpu-hour.md)); the "
+            "page against the demonstrator has their evaluations.",
+        ]
     if ratio_rows:
         at = ratio_rows[0][2]
         lines += [

@@ -8,7 +8,8 @@ variant, the seeds finished, the final evaluation (done.json, mean ± 95% t-inte
 seeds), the best scheduled evaluation (each seed's best mean of `eval_games` games, averaged),
 the last scheduled evaluation, and the seconds a run took (with the CPU each ran on); then
 each variant against DQfD: the difference of the final means with its 95% Welch interval, and
-whether it is told apart. Writes experiments/results/cpu-hour.md and cpu-hour.png (the
+whether it is told apart. Writes experiments/results/cpu-hour.md and cpu-hour.png
+(`<testbed>_cpu-hour` for one testbed; `--out` names another stem; the figure: the
 evaluations against the updates, over the demonstrator's band, one panel per game).
 """
 
@@ -70,13 +71,14 @@ def run_facts(root: Path, tb: Testbed, preset: str, seeds: list[int]) -> dict[st
 def game_table(tb: Testbed, curves: dict[str, list[EvalCurve]], root: Path) -> list[str]:
     """The testbed's table and its verdicts, as markdown lines."""
     demo = demonstrator(tb)
+    cap = tb.overrides.get("eval_max_steps", tb.eval_max_steps)
+    cut = f"cut at {cap} steps" if cap else "whole games"  # 0 or None: ALE's own limit
     lines = [
         f"### {tb.title}",
         "",
         f"Demonstrator worst / mean / best: {demo.worst:g} / {demo.mean:.1f} / {demo.best:g}. "
         f"Scheduled evaluations: {tb.overrides.get('eval_games', 3)} games every "
-        f"{tb.overrides.get('eval_every', '?')} steps (cut at {tb.eval_max_steps or 'no'} "
-        f"steps); final: {tb.eval_episodes} games.",
+        f"{tb.overrides.get('eval_every', '?')} steps ({cut}); final: {tb.eval_episodes} games.",
         "",
         "| variant | seeds | updates | steps | final eval | best scheduled eval | last "
         "scheduled eval | final - DQfD's (95% Welch) | s per run | CPU |",
@@ -128,15 +130,24 @@ def plot(panels: list[tuple[Testbed, dict[str, list[EvalCurve]]]], path: Path) -
     plt.close(fig)
 
 
-def cpu_hour(names: list[str], presets: list[str] | None, root: Path, results: Path) -> str:
-    """Write results/cpu-hour.md and .png for testbeds `names`; the markdown."""
+def default_out(names: list[str]) -> str:
+    """The file stem: `<testbed>_cpu-hour` for one testbed, `cpu-hour` for several."""
+    return f"{names[0]}_cpu-hour" if len(names) == 1 else "cpu-hour"
+
+
+def cpu_hour(
+    names: list[str], presets: list[str] | None, root: Path, results: Path, out: str | None = None
+) -> str:
+    """Write results/<out>.md and .png for testbeds `names` (`out`: `default_out`); the
+    markdown."""
+    out = out or default_out(names)
     panels = []
     lines = [
         "## What a CPU hour buys: DQfD's variants at equal updates",
         "",
         "Every variant of a game makes the same number of updates (so about the same CPU "
         "time); means ± 95% t-intervals over seeds. `python -m experiments.cpu_hour "
-        f"{' '.join(names)}`.",
+        f"{' '.join(names)}{'' if out == default_out(names) else f' --out {out}'}`.",
         "",
     ]
     for name in names:
@@ -150,10 +161,10 @@ def cpu_hour(names: list[str], presets: list[str] | None, root: Path, results: P
         lines += [*game_table(tb, curves, root), ""]
     results.mkdir(parents=True, exist_ok=True)
     if panels:
-        plot(panels, results / "cpu-hour.png")
-        lines += ["![Evaluations against updates, per game](cpu-hour.png)", ""]
+        plot(panels, results / f"{out}.png")
+        lines += [f"![Evaluations against updates, per game]({out}.png)", ""]
     text = "\n".join(lines)
-    (results / "cpu-hour.md").write_text(text)
+    (results / f"{out}.md").write_text(text)
     return text
 
 
@@ -163,10 +174,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--presets", help="comma-separated (default: dqfd and the variants)")
     ap.add_argument("--root", type=Path, default=RUNS)
     ap.add_argument("--results", type=Path, default=RESULTS)
+    ap.add_argument("--out", help="file stem under --results (default: see default_out)")
     args = ap.parse_args(argv)
     try:
         keep = args.presets.split(",") if args.presets else None
-        print(cpu_hour(args.testbeds, keep, args.root, args.results))
+        print(cpu_hour(args.testbeds, keep, args.root, args.results, args.out))
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -100,7 +100,7 @@ def run_job(out: Path, spec: dict[str, Any], resume: bool = False) -> dict[str, 
         "updates": result.updates,
         "steps": result.steps,
         "episodes": result.episodes,
-        "train_seconds": t_train,
+        "train_seconds": max(t_train, result.seconds),  # a resumed run: every sitting
         "eval_scores": ev.scores,
         "eval_mean": ev.mean,
         "eval_eps": cfg.eval_eps,

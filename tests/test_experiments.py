@@ -85,10 +85,12 @@ def test_tiny_sweep_end_to_end(
         "game": "MountainCar-v0",
         "demos": str(tmp_path / "mc.h5"),
         "record": [],
-        "presets": ["dqfd", "pdd-dqn", "imitation"],
+        "presets": ["dqfd", "pdd-dqn", "imitation", "dqfd-r0.5"],
         "seeds": [0],
         "overrides": {"pretrain_updates": 30, "steps": 400, "target_update": 50,
                       "replay_capacity": 1000, "checkpoint_every": 0, "log_every": 50},
+        # the same updates over twice the steps: not drawn on the others' step axis
+        "variants": {"dqfd-r0.5": {"preset": "dqfd", "updates_per_step": 0.5, "steps": 800}},
         "eval_episodes": 1,
         "eval_max_steps": 50,
         "first_steps": 200,
@@ -99,16 +101,16 @@ def test_tiny_sweep_end_to_end(
     monkeypatch.setattr(run, "execute", _in_process)
     assert run.main([str(path), "--root", str(root)]) == 0
     out = capsys.readouterr().out
-    assert "3 runs to do" in out and "all runs done" in out
+    assert "4 runs to do" in out and "all runs done" in out
     assert json.loads((root / "tiny" / "random.json").read_text())["mean"] == -50.0
     for p in cfg["presets"]:
         d = root / "tiny" / f"{p}-s0"
         done = json.loads((d / "done.json").read_text())
         assert done["preset"] == p and len(done["eval_scores"]) == 1
-        assert done["steps"] == (0 if p == "imitation" else 400)
+        assert done["steps"] == {"imitation": 0, "dqfd-r0.5": 800}.get(p, 400)
         # the shared budget applies, but what defines a preset wins
         c = json.loads((d / "config.json").read_text())["config"]
-        assert c["pretrain_updates"] == {"dqfd": 30, "pdd-dqn": 0, "imitation": 30}[p]
+        assert c["pretrain_updates"] == {"pdd-dqn": 0}.get(p, 30)
         assert c["use_demos"] == (p != "pdd-dqn") and c["target_update"] == 50
     # a finished sweep is kept: nothing to run again
     assert run.main([str(path), "--root", str(root)]) == 0
@@ -119,7 +121,9 @@ def test_tiny_sweep_end_to_end(
     assert (results / "tiny_upsample.png").exists()
     rows = {line.split("|")[1].strip(): line for line in text.splitlines()
             if line.startswith("| ") and "---" not in line}  # fmt: skip
-    assert set(cfg["presets"]) <= set(rows)
+    assert set(cfg["presets"]) - set(rows) == {"dqfd-r0.5"}  # left to cpu_hour, and said so
+    assert "Left out of this page: dqfd-r0.5 (800 steps)" in text
+    assert "400 environment steps with one update each" in text
     assert "no interaction" in rows["imitation"]
     # MountainCar pays -1 a step and an episode lasts 200 steps: 2 episodes in 400 steps
     assert rows["pdd-dqn"].split("|")[6].strip() == "2"
@@ -399,6 +403,7 @@ def test_the_cpu_hour_table_compares_variants_at_equal_updates_by_hand(
         (root / "vs" / name / "config.json").write_text(json.dumps({"cpu": "Test CPU"}))
     monkeypatch.setattr(cpu_hour, "load_testbed", {"vs": tb}.__getitem__)
     text = cpu_hour.cpu_hour(["vs"], None, root, results)
+    assert "2 games every 100 steps (whole games)" in text
     rows = {line.split("|")[1].strip(): line.split("|") for line in text.splitlines()
             if line.startswith("| dqfd")}  # fmt: skip
     assert rows["dqfd"][2].strip() == "2" and rows["dqfd"][5].strip() == "2.0 ± 12.7"
@@ -407,7 +412,16 @@ def test_the_cpu_hour_table_compares_variants_at_equal_updates_by_hand(
     assert r[6].strip() == "6.0 ± 0.0" and r[7].strip() == "6.0 ± 0.0"  # best and last
     assert r[8].strip() == "5.0 ± 28.4: not told apart"  # 7 - 2, Welch as above
     assert r[9].strip() == "140" and r[10].strip() == "Test CPU"
-    assert (results / "cpu-hour.png").stat().st_size > 1000
+    assert (results / "vs_cpu-hour.png").stat().st_size > 1000  # one testbed: its own page
+    assert cpu_hour.cpu_hour(["vs", "vs"], None, root, results).count("| dqfd-r0.25 |") == 2
+    assert (results / "cpu-hour.png").exists()  # several: the shared page
+    # from the command line, and --out another stem
+    args = ["vs", "--root", str(root), "--results", str(results)]
+    assert cpu_hour.main(args) == 0
+    page = (results / "vs_cpu-hour.md").read_text()
+    assert "cpu_hour vs`" in page and "(vs_cpu-hour.png)" in page
+    assert cpu_hour.main([*args, "--out", "mine"]) == 0
+    assert "cpu_hour vs --out mine`" in (results / "mine.md").read_text()
 
 
 def test_the_diagnosis_averages_each_evaluation_interval_by_hand(

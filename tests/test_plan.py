@@ -237,3 +237,21 @@ def test_hours_conflicts_are_one_line(cartpole, tmp_path):
     assert "'--hours'" in err("--hours", "0") and "'--hours'" in err("--hours", "nan")
     assert "does not pre-train" in err("--hours", "1", "--preset", "rbs")
     assert not (tmp_path / "r").exists()  # nothing was written
+
+
+def test_a_resumed_run_counts_the_seconds_of_its_earlier_sittings(cartpole, tmp_path, monkeypatch):
+    clock = [0.0]
+    monkeypatch.setattr(Clock, "now", staticmethod(lambda: clock[0]))
+
+    def tick(trainer):  # one second an iteration; the first sitting stops at step 60
+        clock[0] += 1.0
+        if trainer.steps == 60:
+            trainer.stop_requested = True
+
+    cfg = preset("dqfd", log_every=10, checkpoint_every=0, mlp_hidden=16, batch_size=16,
+                 target_update=50, seed=2, pretrain_updates=50, steps=100)  # fmt: skip
+    cut = train(cfg, tmp_path / "r", cartpole, progress=False, hook=tick)
+    assert cut.interrupted and cut.seconds == 50 + 60
+    clock[0] = 5000.0  # another process: its monotonic clock starts elsewhere
+    done = resume(tmp_path / "r", progress=False, hook=tick)
+    assert done.steps == 100 and done.seconds == 110 + 40
