@@ -15,6 +15,7 @@ In bf16 the float32 network stays the master copy (Adam updates it, checkpoints 
 from __future__ import annotations
 
 import copy
+import os
 
 import torch
 from torch import nn
@@ -24,6 +25,10 @@ from dqfd.network import AtariQNetwork, OutputLinear
 
 # what `auto` resolves to: the precisions a learner computes in, and their dtypes
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
+# oneDNN instruction sets (ONEDNN_MAX_CPU_ISA) below avx512_core_bf16: capped at one of them,
+# oneDNN emulates bf16 convolutions (measured: 50-75x slower than with the CPU's bf16 units)
+ONEDNN_BELOW_BF16 = ("SSE41", "AVX", "AVX2", "AVX2_VNNI", "AVX2_VNNI_2", "AVX512_CORE",
+                     "AVX512_CORE_VNNI")  # fmt: skip
 
 
 def bf16_support(device: torch.device) -> tuple[bool, str]:
@@ -38,6 +43,10 @@ def bf16_support(device: torch.device) -> tuple[bool, str]:
     avx = bool(getattr(cpu, "_is_avx512_bf16_supported", lambda: False)())
     if amx or avx:
         units = " and ".join(n for n, ok in (("AMX", amx), ("AVX512-BF16", avx)) if ok)
+        for var in ("ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA"):
+            if os.environ.get(var, "").upper() in ONEDNN_BELOW_BF16:
+                return False, (f"this CPU has {units}, but {var}={os.environ[var]} keeps oneDNN "
+                               "from them (bf16 would be emulated, slower)")  # fmt: skip
         return True, f"this CPU has {units}"
     return False, "this CPU has neither AMX nor AVX512-BF16 (bf16 would be emulated, slower)"
 

@@ -30,6 +30,8 @@ def test_auto_is_bf16_only_where_the_cpu_has_bf16_units(monkeypatch):
     assert resolve_precision("bf16", CPU)[0] == "bf16"
     with pytest.raises(ValueError, match="unknown precision 'fp16'"):
         resolve_precision("fp16", CPU)
+    for var in ("ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA"):  # the AVX2-only emulation sets one
+        monkeypatch.delenv(var, raising=False)
     monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False)
     monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False)
     chosen, why = resolve_precision("auto", CPU)
@@ -37,6 +39,15 @@ def test_auto_is_bf16_only_where_the_cpu_has_bf16_units(monkeypatch):
     monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: True)
     assert resolve_precision("auto", CPU) == ("bf16", "auto: this CPU has AVX512-BF16")
     assert bf16_support(CPU) == (True, "this CPU has AVX512-BF16")
+    # oneDNN capped below its bf16 instructions emulates bf16: auto is fp32 there, as on a CPU
+    # without the units (ONEDNN_MAX_CPU_ISA=AVX2 is how the AVX2-only EPYC is mimicked)
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "avx2")
+    chosen, why = resolve_precision("auto", CPU)
+    assert chosen == "fp32" and "ONEDNN_MAX_CPU_ISA=avx2 keeps oneDNN from them" in why
+    assert resolve_precision("bf16", CPU)[0] == "bf16"  # asked for, it is still given
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX512_CORE_AMX")  # a cap above bf16
+    assert bf16_support(CPU) == (True, "this CPU has AVX512-BF16")
+    monkeypatch.delenv("ONEDNN_MAX_CPU_ISA")
     chosen, why = resolve_precision("auto", CPU, frames=False)  # the MLP of vector envs
     assert chosen == "fp32" and "MLP is faster in fp32" in why
     assert resolve_precision("bf16", CPU, frames=False)[0] == "bf16"
@@ -153,16 +164,22 @@ def q_values(net: torch.nn.Module, states: np.ndarray) -> np.ndarray:
                                for i in range(0, len(states), 512)])  # fmt: skip
 
 
-def greedy(net: torch.nn.Module, states: np.ndarray) -> np.ndarray:
-    return q_values(net, states).argmax(1)
-
-
 def losses(run: Path, first: int = 251, last: int = 300) -> dict[str, float]:
     """Mean loss parts over updates first..last (the metric rows of those updates)."""
     with (run / "metrics.csv").open() as f:
         rows = [r for r in csv.DictReader(f) if first <= int(r["update"]) <= last]
     return {k: float(np.mean([float(r[f"loss_{k}"]) for r in rows]))
             for k in ("dq", "nstep", "supervised")}  # fmt: skip
+
+
+# Where the CPU has no bf16 units (or oneDNN is kept from them) every bf16 convolution is
+# emulated, 50-75x slower: the fixture below then takes 7-8 min under the AVX2-only emulation
+# on the EPYC with AVX512-BF16 (2026-12-25) and longer on a real AVX2-only CPU, for a question
+# about bf16 arithmetic that a CPU with bf16 units answers in 40 s. `auto` never picks bf16
+# there. The bf16 tests without it (the compute copy, the masters, bit-exact resume) still run.
+needs_bf16_units = pytest.mark.skipif(
+    not bf16_support(CPU)[0],
+    reason=f"{bf16_support(CPU)[1]}: its 300 bf16 updates would take minutes")
 
 
 @pytest.fixture(scope="module")
@@ -173,6 +190,18 @@ def breakout_runs(tmp_path_factory) -> dict[str, Path]:
                  target_update=100, lr=1e-3, seed=3)  # fmt: skip
     return {p: train(cfg.replace(precision=p), root / p, SAMPLE, progress=False).run_dir
             for p in ("fp32", "bf16")}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def demo_q(breakout_runs) -> dict[str, np.ndarray]:
+    """Q-values on every sample demo state: of the fp32 run, of the bf16 run (in bf16) and of
+    the bf16 run's float32 master weights. Computed once: where the CPU has no bf16 units a
+    bf16 pass over the states is emulated and takes a minute or more."""
+    states = demo_states(SAMPLE)
+    return {"fp32": q_values(load_network(breakout_runs["fp32"])[0], states),
+            "bf16": q_values(load_network(breakout_runs["bf16"])[0], states),
+            "bf16-master": q_values(load_network(breakout_runs["bf16"], precision="fp32")[0],
+                                    states)}  # fmt: skip
 
 
 # How far apart two fp32 runs of the fixture's setting land when only the seed differs: the
@@ -186,17 +215,16 @@ SEED_SPREAD = {"dq": 0.15, "nstep": 0.10, "supervised": 0.10}
 AGREEMENT_FLOOR = 0.80  # greedy agreement bf16 vs fp32; measured spread in the test below
 
 
-def test_bf16_learns_as_fp32_does(breakout_runs):
+@needs_bf16_units
+def test_bf16_learns_as_fp32_does(breakout_runs, demo_q):
     fp32, bf16 = (losses(breakout_runs[p], 101, 300) for p in ("fp32", "bf16"))
     print("updates 101-300, fp32", fp32, "bf16", bf16)
     for run in breakout_runs.values():  # both learned: the supervised loss fell from the start
         assert losses(run)["supervised"] < 0.9 * losses(run, 1, 10)["supervised"]
     for k in fp32:  # bf16 lands no farther from fp32 than another seed would
         assert bf16[k] == pytest.approx(fp32[k], rel=SEED_SPREAD[k]), k
-    states = demo_states(SAMPLE)
-    nets = {p: load_network(run)[0] for p, run in breakout_runs.items()}
-    a, b = greedy(nets["fp32"], states), greedy(nets["bf16"], states)
-    print(f"greedy agreement on {len(states)} demo states: {np.mean(a == b):.3f}")
+    a, b = demo_q["fp32"].argmax(1), demo_q["bf16"].argmax(1)
+    print(f"greedy agreement on {len(a)} demo states: {np.mean(a == b):.3f}")
     # The bound is the spread measured for this fixture (seeds 0-5, 2026-12-24, AMD EPYC with
     # AVX512-BF16 natively and under the AVX2-only emulation, where bf16 is emulated): two fp32
     # runs of different seeds agree on 0.851-0.946 of the states, bf16 and fp32 of one seed on
@@ -206,14 +234,14 @@ def test_bf16_learns_as_fp32_does(breakout_runs):
     # After 300 updates the greedy action is mostly the demos' commonest (NOOP, 60%), so the
     # agreement alone says little: the two runs' advantages Q - mean_a Q must also agree
     # (about 0.98 here; an untrained network's correlate about -0.5 with either).
-    adv = {p: q - q.mean(1, keepdims=True) for p, q in
-           ((p, q_values(net, states)) for p, net in nets.items())}  # fmt: skip
+    adv = {p: demo_q[p] - demo_q[p].mean(1, keepdims=True) for p in ("fp32", "bf16")}
     corr = np.corrcoef(adv["fp32"].ravel(), adv["bf16"].ravel())[0, 1]
     print(f"advantage correlation fp32 vs bf16: {corr:.3f}")
     assert corr >= 0.9
 
 
-def test_a_bf16_checkpoint_acts_as_its_float32_master_weights(breakout_runs):
+@needs_bf16_units
+def test_a_bf16_checkpoint_acts_as_its_float32_master_weights(breakout_runs, demo_q):
     run = breakout_runs["bf16"]
     meta = json.loads((run / "config.json").read_text())
     assert meta["config"]["precision"] == "bf16"
@@ -222,9 +250,8 @@ def test_a_bf16_checkpoint_acts_as_its_float32_master_weights(breakout_runs):
     net32, _, _ = load_network(run, precision="fp32")
     assert next(net16.torso.parameters()).dtype == torch.bfloat16
     assert next(net32.parameters()).dtype == torch.float32
-    states = demo_states(SAMPLE)
-    flips = np.mean(greedy(net16, states) != greedy(net32, states))
-    print(f"greedy flips bf16 vs its fp32 weights: {flips:.4f} of {len(states)} states")
+    flips = np.mean(demo_q["bf16"].argmax(1) != demo_q["bf16-master"].argmax(1))  # both nets
+    print(f"greedy flips bf16 vs its fp32 weights: {flips:.4f} of {len(demo_q['bf16'])} states")
     assert flips <= 0.01
 
 
