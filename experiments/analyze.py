@@ -248,7 +248,7 @@ def plot_curves(
     ax.axhline(random, color="grey", ls="-.", lw=1, label="random policy")
     ax.set(xlabel=f"environment steps (after {b.pre} pre-training updates for DQfD-style presets)",
            ylabel=f"training episode return (mean of last {SMOOTH})",
-           title=f"{tb.title}: mean and 95% CI over seeds")  # fmt: skip
+           title=tb.figure_title("mean and 95% CI over seeds"))  # fmt: skip
     lo, hi = min(levels + [demo_mean, random]), max(levels + [demo_mean, random])
     pad = 0.15 * (hi - lo) if hi > lo else 1.0
     ax.set_ylim(lo - pad, hi + pad)  # bands of few seeds are wide; the means set the range
@@ -282,7 +282,7 @@ def plot_upsample(tb: Testbed, runs: dict[str, list[Run]], b: Budget, out: Path)
         ratio_rows.append((p, len(with_ratio), at, vals))
     ax.axhline(1.0, color="grey", ls="--", lw=0.8)
     ax.set(xlabel="environment step", ylabel="demo up-sample ratio", yscale="log",
-           title=f"{tb.title}: demo share of minibatches / demo share of buffer")  # fmt: skip
+           title=tb.figure_title("demo share of minibatches / demo share of buffer"))  # fmt: skip
     if ratio_rows:
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()

@@ -123,7 +123,7 @@ def plot(panels: list[tuple[Testbed, dict[str, list[EvalCurve]]]], path: Path) -
             if np.isfinite(h).any():
                 ax.fill_between(u, m - h, m + h, alpha=0.12, lw=0)
         ax.set(xlabel="updates (the CPU time spent)", ylabel="evaluation score",
-               title=tb.title)  # fmt: skip
+               title=tb.figure_title())  # fmt: skip
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=72)

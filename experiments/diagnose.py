@@ -161,7 +161,7 @@ def plot(tb: Testbed, found: list[Diagnosis], path: Path) -> None:
                      label=f"{d.preset} s{d.seed}", **style)  # fmt: skip
         for ax, c in zip(axes[1:], COLUMNS, strict=True):
             ax.plot(d.step, d.metrics[c], marker=".", ms=3, **style)
-    axes[0].set(ylabel="evaluation", title=f"{tb.title}: the learner beside its score")
+    axes[0].set(ylabel="evaluation", title=tb.figure_title("the learner beside its score"))
     axes[0].legend(fontsize=7, ncol=2)
     for ax, c in zip(axes[1:], COLUMNS, strict=True):
         ax.set_ylabel(LABELS[c], fontsize=8)

@@ -12,6 +12,7 @@ import json
 import os
 import shutil
 import sys
+import textwrap
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,6 +47,10 @@ class Testbed:
     @property
     def demo_path(self) -> Path:
         return REPO / self.demos
+
+    def figure_title(self, what: str = "") -> str:
+        """`title: what`, wrapped to fit a figure's width (a long title is cut off otherwise)."""
+        return textwrap.fill(f"{self.title}: {what}" if what else self.title, 70)
 
     def scaled(self, scale: float) -> Testbed:
         """The same testbed with every budget (pre-training and steps) times `scale`."""

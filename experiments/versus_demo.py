@@ -206,7 +206,7 @@ def _plot(tb: Testbed, curves: dict[str, list[EvalCurve]], demo: Demonstrator, p
         ax.text(pre, ax.get_ylim()[1], " interaction starts", va="top", fontsize=7, color="grey")
     ax.set(xlabel="updates (pre-training, then one per environment step)",
            ylabel="evaluation score (game points)",
-           title=f"{tb.title}: greedy evaluation against the demonstrator")  # fmt: skip
+           title=tb.figure_title("greedy evaluation against the demonstrator"))  # fmt: skip
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=72)

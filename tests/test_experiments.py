@@ -140,6 +140,16 @@ def test_tiny_sweep_end_to_end(
     assert "(Elsewhere CPU 9000)" in machine and f"({cpu_model()})" in machine
 
 
+def test_a_long_figure_title_is_wrapped_not_cut() -> None:
+    title = "Breakout (Atari), the simulated person's 20 minutes, an afternoon's budget"
+    tb = run.Testbed("t", title, "breakout", "x.h5", [], ["dqfd"], [0])
+    text = tb.figure_title("greedy evaluation against the demonstrator")
+    lines = text.splitlines()
+    assert len(lines) == 2 and max(map(len, lines)) <= 70
+    assert " ".join(lines) == f"{title}: greedy evaluation against the demonstrator"
+    assert run.Testbed("t", "Pong", "pong", "x.h5", [], ["dqfd"], [0]).figure_title() == "Pong"
+
+
 def test_execute_runs_in_parallel_and_reports_failures(
     tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
 ) -> None:
