@@ -27,7 +27,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import pytest
@@ -103,8 +103,8 @@ def assert_same_runs(a: Path, b: Path, runs: list[str]) -> None:
             assert torch.equal(wa[k], wb[k]), (r, k)
 
 
-def all_runs() -> list[str]:
-    return [f"{tb}/{p}-s{s}" for tb in ("tmc", "tcp") for s in (0, 1) for p in ("dqfd", "pdd-dqn")]
+def all_runs(seeds: tuple[int, ...] = (0, 1)) -> list[str]:
+    return [f"{tb}/{p}-s{s}" for tb in ("tmc", "tcp") for s in seeds for p in ("dqfd", "pdd-dqn")]
 
 
 def ray_env(tmp: Path, local: bool) -> dict[str, str]:
@@ -207,29 +207,30 @@ def test_local_ray_instance_gives_the_local_runners_results(grid: Grid) -> None:
     tmp = Path(tempfile.mkdtemp(prefix="rl", dir="/tmp"))  # short: Ray's socket paths
     sessions: list[int] = []
     try:
-        root = grid.dir / "local-ray"
-        proc = driver([*grid.configs, "--root", str(root), "--jobs", "2", "--ray"],
-                      ray_env(tmp, local=True))  # fmt: skip
+        # seed 0 of each testbed and preset: 4 runs, 2 at a time (each Ray task is seconds of
+        # worker start-up beside its training; the local runner has both seeds)
+        root, args = grid.dir / "local-ray", [*grid.configs, "--seeds", "1", "--ray"]
+        proc = driver([*args, "--root", str(root), "--jobs", "2"], ray_env(tmp, local=True))
         sessions.append(proc.pid)
         rc, out = finish(proc)
         assert rc == 0, out
-        assert "8 runs to do on Ray (a local instance)" in out and "all runs done" in out
-        assert out.count("] start ") == 8 and out.count("    done  ") == 8
-        assert "[8/8 done, 0 failed, 0 running]" in out
-        assert_same_runs(grid.local, root, all_runs())
+        assert "4 runs to do on Ray (a local instance)" in out and "all runs done" in out
+        assert out.count("] start ") == 4 and out.count("    done  ") == 4
+        assert "[4/4 done, 0 failed, 0 running]" in out
+        assert_same_runs(grid.local, root, all_runs(seeds=(0,)))
         for cfg in grid.configs:  # experiments.analyze reads the tree as it reads the local one
-            tb = run.load_testbed(cfg)
+            tb = replace(run.load_testbed(cfg), seeds=[0])
             # the tables without the line of timings (minutes of training differ run to run)
             tables = [re.sub(r"^Machine: .*$", "", analyze.analyze(tb, r, grid.dir / f"res-{k}"),
                              flags=re.M) for k, r in (("ray", root), ("local", grid.local))]
             assert tables[0] == tables[1]
-        for r in all_runs():  # the small outputs came back; the checkpoint stayed
+        for r in all_runs(seeds=(0,)):  # the small outputs came back; the checkpoint stayed
             assert sorted(p.name for p in (root / r).iterdir()) == sorted(
                 ["config.json", "metrics.csv", "episodes.csv", "evals.csv", "curve.png",
                  "model.pt", "done.json"])  # fmt: skip
             assert "ray: trained on 127.0.0.1" in (root / f"{r}.log").read_text()
         assert list(tmp.glob("dqfd-ray/runs/*/tmc/dqfd-s0/checkpoint.pt"))
-        proc = driver([*grid.configs, "--root", str(root), "--ray"], ray_env(tmp, local=True))
+        proc = driver([*args, "--root", str(root)], ray_env(tmp, local=True))
         sessions.append(proc.pid)
         rc, out = finish(proc)
         assert rc == 0 and "0 runs to do" in out  # a finished grid is kept
