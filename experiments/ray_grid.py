@@ -149,7 +149,9 @@ def run_task(
 
     node = f"{ray.util.get_node_ip_address()} ({socket.gethostname()}, node "
     node += f"{ray.get_runtime_context().get_node_id()[:8]})"
-    events.put.remote((where, node, os.getpid()))  # not waited for
+    # waited for: a worker killed right after an unsent put would lose this attempt's start,
+    # and the driver would not report the retry that follows (seen on a loaded machine)
+    ray.get(events.put.remote((where, node, os.getpid())))
     spec = {**spec, "demos": str(_local_demos(*demo, data))}
     out = (Path(storage) if storage else scratch_dir() / "runs") / where
     t0 = time.monotonic()
