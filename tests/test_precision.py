@@ -195,8 +195,7 @@ def breakout_runs(tmp_path_factory) -> dict[str, Path]:
 @pytest.fixture(scope="module")
 def demo_q(breakout_runs) -> dict[str, np.ndarray]:
     """Q-values on every sample demo state: of the fp32 run, of the bf16 run (in bf16) and of
-    the bf16 run's float32 master weights. Computed once: where the CPU has no bf16 units a
-    bf16 pass over the states is emulated and takes a minute or more."""
+    the bf16 run's float32 master weights. Computed once for the two tests that read them."""
     states = demo_states(SAMPLE)
     return {"fp32": q_values(load_network(breakout_runs["fp32"])[0], states),
             "bf16": q_values(load_network(breakout_runs["bf16"])[0], states),
