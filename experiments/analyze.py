@@ -14,6 +14,9 @@ and writes into experiments/results/:
                             the budget, final evaluation, the step at which each preset first
                             catches up with DQfD, the up-sample ratio at three points
 
+With `--together NAME` it also draws the testbeds' scheduled evaluations against their
+demonstrators side by side, one panel per testbed, into experiments/results/NAME.png.
+
 A run's curve at step x is the mean return of its last 5 training episodes finished by x.
 """
 
@@ -403,8 +406,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("testbeds", nargs="+")
     ap.add_argument("--root", default=str(RUNS))
     ap.add_argument("--results", default=str(RESULTS))
+    ap.add_argument("--together", metavar="NAME",
+                    help="also draw the testbeds' evaluations against their demonstrators side "
+                    "by side (presets, not variants) into RESULTS/NAME.png")  # fmt: skip
     args = ap.parse_args(argv)
-    from experiments.versus_demo import analyze_versus, write_versus_demo
+    from experiments.versus_demo import analyze_versus, plot_together, write_versus_demo
 
     try:
         versus = False
@@ -414,6 +420,10 @@ def main(argv: list[str] | None = None) -> int:
             versus |= analyze_versus(tb, Path(args.root), Path(args.results)) is not None
         if versus:
             print(write_versus_demo(Path(args.results)))
+        if args.together:
+            path = Path(args.results) / f"{args.together}.png"
+            drawn = plot_together([load_testbed(n) for n in args.testbeds], Path(args.root), path)
+            print(f"{path}: {', '.join(drawn)} against their demonstrators")
         write_index(Path(args.results))
     except (ValueError, OSError) as e:
         print(f"Error: {e}", file=sys.stderr)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -177,13 +178,12 @@ def analyze_versus(tb: Testbed, root: Path, results: Path) -> dict[str, Any] | N
     return summary
 
 
-def _plot(tb: Testbed, curves: dict[str, list[EvalCurve]], demo: Demonstrator, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
+def _draw(ax: Any, curves: dict[str, list[EvalCurve]], demo: Demonstrator, title: str,
+          legend_outside: bool = True) -> None:
+    """One testbed's evaluations on `ax`: a line and 95% band per preset over the
+    demonstrator's worst-to-best band and mean, and the end of pre-training."""
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(10, 4.6))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     ax.axhspan(demo.worst, demo.best, color="black", alpha=0.08,
                label=f"demonstrator, worst to best of {len(demo.scores)} episodes")  # fmt: skip
@@ -205,12 +205,50 @@ def _plot(tb: Testbed, curves: dict[str, list[EvalCurve]], demo: Demonstrator, p
         ax.axvline(pre, color="grey", ls="--", lw=0.8)
         ax.text(pre, ax.get_ylim()[1], " interaction starts", va="top", fontsize=7, color="grey")
     ax.set(xlabel="updates (pre-training, then one per environment step)",
-           ylabel="evaluation score (game points)",
-           title=tb.figure_title("greedy evaluation against the demonstrator"))  # fmt: skip
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+           ylabel="evaluation score (game points)", title=title)  # fmt: skip
+    if legend_outside:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    else:
+        ax.legend(fontsize=7, loc="lower right")
+
+
+def _plot(tb: Testbed, curves: dict[str, list[EvalCurve]], demo: Demonstrator, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 4.6))
+    _draw(ax, curves, demo, tb.figure_title("greedy evaluation against the demonstrator"))
     fig.tight_layout()
     fig.savefig(path, dpi=72)
     plt.close(fig)
+
+
+def plot_together(testbeds: list[Testbed], root: Path, path: Path) -> list[str]:
+    """One figure with a panel per testbed that has finished evaluated runs: its named presets
+    (variants left out) against its demonstrator. The testbeds drawn; ValueError if none."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    drawn = []
+    for tb in testbeds:
+        curves = {p: rs for p, rs in load_curves(root, tb).items() if p not in tb.variants}
+        if curves:
+            drawn.append((tb, curves))
+    if not drawn:
+        names = ", ".join(tb.name for tb in testbeds)
+        raise ValueError(f"no finished runs with scheduled evaluations in {root} for {names}")
+    fig, axes = plt.subplots(1, len(drawn), figsize=(5.2 * len(drawn), 4.4), squeeze=False)
+    for ax, (tb, curves) in zip(axes[0], drawn, strict=True):
+        title = textwrap.fill(tb.title.split(",")[0], 40)  # the game; the rest is shared
+        _draw(ax, curves, demonstrator(tb), title, legend_outside=False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=72)
+    plt.close(fig)
+    return [tb.name for tb, _ in drawn]
 
 
 _WORDS = {"above": "above", "below": "below", "within": "not told apart from"}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -322,6 +323,30 @@ def test_versus_demonstrator_curves_and_table_by_hand(tmp_path: Path) -> None:
     assert vd.describe_position(3, 5) == "update 3 of pre-training"
     # a run of 0.25 updates per step: step 400 after 200 pre-training updates is update 300
     assert vd.describe_position(600, 200, 300) == "step 400 (update 300)"
+
+
+def test_testbeds_side_by_side_draw_those_with_evaluations_and_refuse_none(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from experiments import versus_demo as vd
+
+    tb = _versus_testbed(tmp_path, [2.0, 4.0, 9.0])
+    bare = replace(tb, name="bare")  # no runs at all
+    root, results = tmp_path / "runs", tmp_path / "results"
+    _eval_run(root, "dqfd-s0", 200, 200, {0: [0, 0], 200: [6, 6], 300: [8, 8]}, [10.0, 12.0])
+    drawn = vd.plot_together([bare, tb], root, tmp_path / "both.png")
+    assert drawn == ["vs"] and (tmp_path / "both.png").stat().st_size > 1000
+    with pytest.raises(ValueError, match="no finished runs with scheduled evaluations"):
+        vd.plot_together([bare], root, tmp_path / "none.png")
+    assert not (tmp_path / "none.png").exists()
+    # through the CLI: the testbed's config file, the figure beside the tables (the training
+    # curves' tables need whole runs: left out here)
+    cfg = tmp_path / "vs.json"
+    cfg.write_text(json.dumps(tb.__dict__))
+    monkeypatch.setattr(analyze, "analyze", lambda tb, root, results: "")
+    assert analyze.main([str(cfg), "--root", str(root), "--results", str(results),
+                         "--together", "panel"]) == 0  # fmt: skip
+    assert (results / "panel.png").stat().st_size > 1000
 
 
 def test_finished_runs_on_other_demonstrations_are_refused(tmp_path: Path) -> None:
